@@ -1,0 +1,71 @@
+"""The ``vservo`` console script: one subcommand per module ``servo/app/cmd_<name>.py``.
+
+Each command module defines ``HELP`` (one line), ``add_arguments(parser)`` and
+``run(args) -> int`` (exit code). Bad user input raises ``UserError`` (or ``ValueError`` from
+the library's validation), which is printed as one line with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from ._cliutil import EXIT_BAD_INPUT, UserError, setup_logging
+
+COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay"]
+
+
+def _load(name: str):
+    try:
+        return importlib.import_module(f"servo.app.cmd_{name}")
+    except ModuleNotFoundError as exc:
+        if exc.name == f"servo.app.cmd_{name}":
+            return None  # command not built yet
+        raise
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+    parser = argparse.ArgumentParser(
+        prog="vservo",
+        description="Visual servoing for wheeled mobile robots: teach by showing, approach, servo.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    modules = {}
+    for name in COMMANDS:
+        mod = _load(name)
+        if mod is None:
+            continue
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        mod.add_arguments(p)
+        modules[name] = mod
+    return parser, modules
+
+
+
+def main(argv=None) -> int:
+    parser, modules = build_parser()
+    args = parser.parse_args(argv)
+    setup_logging(getattr(args, "verbose", False))
+    if not args.command:
+        parser.print_help(sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        return int(modules[args.command].run(args) or 0)
+    except UserError as exc:
+        print(f"vservo {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ValueError as exc:  # library validation: names the input, what was expected and got
+        logging.getLogger("vservo").debug("bad input", exc_info=True)
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"vservo {args.command}: error: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"vservo {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
