@@ -115,7 +115,11 @@ class Camera:
         """Pixels (N, 2) -> undistorted normalized coordinates (N, 2)."""
         uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
         if self.has_distortion and len(uv):
-            return cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, np.array(self.dist)).reshape(-1, 2)
+            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+            # the default runs 5 fixed iterations: too few towards the corners with strong distortion
+            return cv2.undistortPoints(
+                uv.reshape(-1, 1, 2), self.K, np.array(self.dist), None, None, None, crit
+            ).reshape(-1, 2)
         return np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
 
     def normalized_to_pixel(self, xy) -> Mat:

@@ -65,3 +65,66 @@ def as_gray(image, name: str = "image") -> np.ndarray:
     if img.shape[2] == 4:
         return cv2.cvtColor(img, cv2.COLOR_RGBA2GRAY)
     return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+
+
+def edge_offsets(gray: np.ndarray, P_px, nrm, half_px: float, step_px: float = 0.25,
+                 min_step: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel position of a dark-to-light step edge along profiles across it.
+
+    For each point ``P_px[i]`` the grey level is sampled (bilinear) along ``nrm`` (pointing
+    from the dark to the light side) over ``[-half_px, half_px]``; the edge is where the
+    profile crosses the mid-level between its dark and light ends (unbiased for a symmetric
+    blur and for area-sampled pixels), the crossing nearest the point.
+
+    Parameters
+    ----------
+    gray : ndarray (H, W) uint8
+    P_px : ndarray (n, 2)
+        Points near the edge [px].
+    nrm : ndarray (2,) or (n, 2)
+        Unit normal(s), dark -> light.
+    half_px : float
+        Profile half-length [px] (must stay within the dark and light bands).
+    step_px : float
+        Sampling step along the profile [px].
+    min_step : float
+        Minimum light-minus-dark difference [grey levels] for a valid profile.
+
+    Returns
+    -------
+    offset : ndarray (n,)
+        Signed offset of the edge along ``nrm`` from each point [px] (NaN where invalid).
+    ok : ndarray (n,) bool
+    """
+    P = np.asarray(P_px, float).reshape(-1, 2)
+    n = np.broadcast_to(np.asarray(nrm, float).reshape(-1, 2), P.shape)
+    s = np.arange(-half_px, half_px + 1e-9, step_px)
+    pts = P[:, None, :] + s[None, :, None] * n[:, None, :]
+    prof = cv2.remap(gray, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(float)
+    k = max(1, min(3, len(s) // 4))
+    lo = prof[:, :k].mean(axis=1)
+    hi = prof[:, -k:].mean(axis=1)
+    mid = 0.5 * (lo + hi)
+    above = prof > mid[:, None]
+    ch = above[:, 1:] != above[:, :-1]
+    score = np.where(ch, np.abs(s[:-1] + 0.5 * step_px)[None], np.inf)
+    j = np.argmin(score, axis=1)
+    rows = np.arange(len(P))
+    p0, p1 = prof[rows, j] - mid, prof[rows, j + 1] - mid
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = s[j] + step_px * p0 / (p0 - p1)
+    ok = ((hi - lo) > min_step) & ch.any(axis=1) & np.isfinite(off) & (np.abs(off) < half_px)
+    off[~ok] = np.nan
+    return off, ok
+
+
+def fit_line_tls(E, w=None) -> tuple[np.ndarray, np.ndarray]:
+    """Total-least-squares line through points ``E`` (n, 2): returns (centre (2,), unit normal (2,))."""
+    E = np.asarray(E, float)
+    w = np.ones(len(E)) if w is None else np.asarray(w, float)
+    c = (w[:, None] * E).sum(axis=0) / w.sum()
+    D = E - c
+    S = (w[:, None, None] * D[:, :, None] * D[:, None, :]).sum(axis=0)
+    _, vec = np.linalg.eigh(S)
+    return c, vec[:, 0]

@@ -13,7 +13,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from ._image import as_gray
+from ._image import as_gray, edge_offsets, fit_line_tls
 
 __all__ = ["TagSet", "detect_tags", "refine_quad_edges", "TAG_FAMILIES", "tag_corner_ids"]
 
@@ -149,7 +149,6 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
     centre = q.mean(axis=0)
     side = np.mean(np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1))
     R = float(np.clip(0.7 * side / cells, 1.0, 4.0))
-    s = np.arange(-R, R + 1e-9, 0.25)
     lines = []
     for k in range(4):
         a, b = q[k], q[(k + 1) % 4]
@@ -162,30 +161,13 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
             nrm = -nrm  # outward
         m = min(0.15, 1.5 * R / L + 0.05)
         t = np.linspace(m, 1 - m, n_samples)
-        P = a[None] + (t * L)[:, None] * d[None]                # (n, 2) points on the side
-        pts = P[:, None, :] + s[None, :, None] * nrm[None, None]  # (n, m, 2), outward positive
-        prof = cv2.remap(gray, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(float)
-        lo = prof[:, :3].mean(axis=1)   # inside (dark)
-        hi = prof[:, -3:].mean(axis=1)  # outside (light)
-        mid = 0.5 * (lo + hi)
-        good = (hi - lo) > 15
-        above = prof > mid[:, None]
-        ch = above[:, 1:] != above[:, :-1]                      # (n, m-1) mid-level crossings
-        score = np.where(ch, np.abs(s[:-1] + 0.125)[None], np.inf)
-        j = np.argmin(score, axis=1)                             # crossing nearest the guess
-        rows = np.arange(len(t))
-        p0, p1 = prof[rows, j] - mid, prof[rows, j + 1] - mid
-        with np.errstate(divide="ignore", invalid="ignore"):
-            off = s[j] + 0.25 * p0 / (p0 - p1)
-        ok = good & ch.any(axis=1) & np.isfinite(off)
+        P = a[None] + (t * L)[:, None] * d[None]                 # (n, 2) points on the side
+        off, ok = edge_offsets(gray, P, nrm, R)                   # dark inside -> light outside
         if ok.sum() < 5:
             return q
         E = P[ok] + off[ok, None] * nrm[None]
         for _ in range(2):  # TLS line fit with one outlier-rejection pass
-            c = E.mean(axis=0)
-            _, _, vt = np.linalg.svd(E - c)
-            n_l = vt[1]
+            c, n_l = fit_line_tls(E)
             r = (E - c) @ n_l
             keep = np.abs(r) <= max(3 * np.median(np.abs(r)) * 1.4826, 0.05)
             if keep.all() or keep.sum() < 5:
