@@ -1,0 +1,28 @@
+"""control: the approach phase -- paths, time-optimal velocity profiles, unicycle and
+differential-drive models, and trajectory-tracking controllers (closed-form MPC, PSO-MPC,
+constrained MPC as a QP).
+
+Imports only ``vision`` (for ``wrap_angle``) and third-party libraries.
+"""
+
+from ._io import load_path, load_path_csv, load_path_toml, read_csv_columns
+from ._paths import ClothoidPath, HermitePath, ParametricPath, Path, SplinePath, path_between_poses
+from ._profile import InfeasibleProfile, Profile, turning_points, velocity_profile
+from ._robot import DiffDrive, Unicycle, unicycle_jacobian, unicycle_step
+from ._trajectory import (
+    BUILTIN_TRAJECTORIES,
+    Trajectory,
+    builtin_trajectory,
+    circle,
+    figure8,
+    load_trajectory_csv,
+    trajectory_from_samples,
+)
+
+__all__ = [
+    "BUILTIN_TRAJECTORIES", "ClothoidPath", "DiffDrive", "HermitePath", "InfeasibleProfile",
+    "ParametricPath", "Path", "Profile", "SplinePath", "Trajectory", "Unicycle",
+    "builtin_trajectory", "circle", "figure8", "load_path", "load_path_csv", "load_path_toml",
+    "load_trajectory_csv", "path_between_poses", "read_csv_columns", "trajectory_from_samples",
+    "turning_points", "unicycle_jacobian", "unicycle_step", "velocity_profile",
+]
