@@ -1,0 +1,90 @@
+r"""servo: visual features, interaction matrices, L̂ estimation, control laws, robots, simulation.
+
+Conventions: normalized image coordinates, camera twist ``(vx, vy, vz, wx, wy, wz)`` in the
+camera frame (OpenCV), error ``e = s - s*``, law ``q_dot = -lambda (L_hat cJq)^+ e``.
+Importing ``servo`` does not import the CLI (``servo.app``).
+
+Typical use (what the teach loop and replay call)::
+
+    from servo import FeatureSet, IBVS, unicycle_jacobian, camera_mount, saturate
+
+    s      = FeatureSet.from_points(xy, Z)            # xy (N, 2) normalized, Z (N,) [m]
+    s_star = FeatureSet.from_points(xy_star, Z_star)  # from the reference image
+    rTc    = camera_mount(offset=(0.1, 0.0, 0.3), tilt=0.2)   # camera pose on the robot
+    cJq    = unicycle_jacobian(rTc)                   # (6, 2): (v, omega) -> camera twist
+    law    = IBVS(gain=0.5, L_from="mean", stop_error=1e-4)
+    step   = law(s, s_star, cJq)                      # ServoStep(e, L, L_hat, q_dot, margin, ...)
+    (v, omega), scale = saturate(step.q_dot, [w_max, w_max], robot.wheel_matrix())
+    if step.converged: ...
+
+Other features: ``FeatureSet.from_lines(rho_theta, planes)``, ``FeatureSet.from_moments(xy,
+plane_ABC=...)`` (polygon) or ``(xy, Z=...)`` (point set), ``PoseFeature`` (PBVS),
+``Hybrid25DFeature`` (2½D); sets add with ``+``. Laws: ``IBVS``, ``PBVS``, ``Hybrid25D``,
+``PosturePBVS`` (unicycle), ``SwitchingIBVSPBVS``. Fast path for N points on a free camera:
+``FastPointIBVS``.
+"""
+
+from ._errors import FeatureLost, ServoError, SingularInteraction, StabilityWarning
+from ._estimation import L_CHOICES, DepthFromMotion, broyden_update, depth_from_motion, depth_from_pose
+from ._features import (
+    MOMENT_COMPONENTS,
+    Feature,
+    FeatureSet,
+    Hybrid25DFeature,
+    LineFeature,
+    MomentFeature,
+    PointFeature,
+    PoseFeature,
+    line_from_points,
+    plane_inverse_depth,
+    point_interaction,
+    point_set_moments,
+    polygon_moments,
+    thetau_interaction,
+)
+from ._fast import FastPointIBVS
+from ._laws import (
+    IBVS,
+    PBVS,
+    AdaptiveGain,
+    Hybrid25D,
+    PosturePBVS,
+    ServoStep,
+    SwitchingIBVSPBVS,
+    continuous_start,
+    pinv_checked,
+    robot_pose_error,
+    stability_margin,
+)
+from ._robots import (
+    R_ROBOT_CAMERA_FORWARD,
+    FreeCamera,
+    Unicycle,
+    camera_mount,
+    check_visibility,
+    saturate,
+    unicycle_jacobian,
+    unicycle_rJq,
+    visibility,
+    wheel_speeds,
+)
+from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
+
+__all__ = [
+    # errors
+    "ServoError", "FeatureLost", "SingularInteraction", "StabilityWarning",
+    # features
+    "Feature", "FeatureSet", "PointFeature", "LineFeature", "MomentFeature", "PoseFeature",
+    "Hybrid25DFeature", "MOMENT_COMPONENTS", "point_interaction", "thetau_interaction",
+    "polygon_moments", "point_set_moments", "plane_inverse_depth", "line_from_points",
+    # estimation
+    "L_CHOICES", "broyden_update", "depth_from_pose", "depth_from_motion", "DepthFromMotion",
+    # laws
+    "ServoStep", "IBVS", "PBVS", "Hybrid25D", "PosturePBVS", "SwitchingIBVSPBVS", "AdaptiveGain",
+    "pinv_checked", "stability_margin", "continuous_start", "robot_pose_error", "FastPointIBVS",
+    # robots
+    "FreeCamera", "Unicycle", "camera_mount", "unicycle_rJq", "unicycle_jacobian", "wheel_speeds",
+    "saturate", "visibility", "check_visibility", "R_ROBOT_CAMERA_FORWARD",
+    # simulation
+    "SimConfig", "SimResult", "load_sim_config", "simulate", "FEATURE_KINDS",
+]
