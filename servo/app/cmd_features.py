@@ -1,0 +1,181 @@
+"""``vservo features IMG --camera CAM --kind ... [--reference REF] [--json] [--annotate OUT.png]``."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ._cliutil import UserError, add_json_flag, emit_json
+
+HELP = "extract image features (dots, tags, lines, regions, keypoints), optionally matched to a reference image"
+log = logging.getLogger("vservo")
+
+KINDS = ("dots", "tags", "lines", "regions", "keypoints")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("image", metavar="IMG", help="image file (PNG, JPEG, ...)")
+    p.add_argument("--camera", metavar="CAM", required=True, help="calibration file (OpenCV or ROS YAML)")
+    p.add_argument("--kind", choices=KINDS, default="tags", help="feature kind (default: tags)")
+    p.add_argument("--reference", metavar="REF", help="reference image: match the features to it")
+    p.add_argument("--family", default="apriltag_36h11", help="tag family (default: apriltag_36h11)")
+    p.add_argument("--polarity", choices=("dark", "light"), default="dark", help="dots/regions darker or lighter than the background")
+    p.add_argument("--color", metavar="R,G,B", help="regions: segment this RGB colour (0-255) instead of a threshold")
+    p.add_argument("--annotate", metavar="OUT.png", help="write the image with what was found drawn on it")
+    add_json_flag(p)
+
+
+def _read_image(path: str, name: str) -> np.ndarray:
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{name} {path}: file not found")
+    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    if img is None or img.size == 0:
+        raise UserError(f"{name} {path}: not a readable image")
+    if img.dtype != np.uint8:
+        raise UserError(f"{name} {path}: expected an 8-bit image, got {img.dtype}")
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
+    return img
+
+
+def _parse_color(text):
+    if text is None:
+        return None
+    try:
+        c = [float(v) for v in text.split(",")]
+        if len(c) != 3 or not all(0 <= v <= 255 for v in c):
+            raise ValueError
+    except ValueError:
+        raise UserError(f"--color: expected R,G,B with values in 0..255, got {text!r}") from None
+    return c
+
+
+def _extract(kind, img, camera, ref_meas, args, matcher=None):
+    import vision as V
+
+    if kind == "dots":
+        return V.measure_dots(img, camera, ref_meas, polarity=args.polarity)
+    if kind == "tags":
+        return V.measure_tags(img, camera, ref_meas, family=args.family)
+    if kind == "lines":
+        return V.measure_lines(img, camera, ref_meas)
+    if kind == "regions":
+        col = _parse_color(args.color)
+        kw = {"color": col} if col is not None else {"polarity": args.polarity}
+        return V.measure_regions(img, camera, ref_meas, **kw)
+    return V.measure_keypoints(img, camera, matcher)
+
+
+def run(args) -> int:
+    import vision as V
+
+    camera = V.load_camera(args.camera)
+    if args.family not in V.TAG_FAMILIES:
+        raise UserError(f"--family: expected one of {sorted(V.TAG_FAMILIES)}, got {args.family!r}")
+    img = _read_image(args.image, "IMG")
+    if img.shape[:2] != (camera.height, camera.width):
+        log.warning("IMG is %dx%d but the calibration is %dx%d: intrinsics are scaled",
+                    img.shape[1], img.shape[0], camera.width, camera.height)
+        camera = camera.scaled(img.shape[1], img.shape[0])
+    ref_img = _read_image(args.reference, "--reference") if args.reference else None
+    if ref_img is not None and ref_img.shape[:2] != img.shape[:2]:
+        raise UserError(f"--reference {args.reference}: size {ref_img.shape[1]}x{ref_img.shape[0]} differs from IMG's "
+                        f"{img.shape[1]}x{img.shape[0]}")
+    kind = args.kind
+    matcher = None
+    ref_meas = None
+    if kind == "keypoints":
+        matcher = V.KeypointMatcher(ref_img if ref_img is not None else img)
+        if ref_img is not None:
+            ref_meas = V.keypoint_reference(camera, matcher)
+            meas = V.measure_keypoints(img, camera, matcher)
+        else:
+            meas = V.keypoint_reference(camera, matcher)
+    elif ref_img is not None:
+        ref_meas = _extract(kind, ref_img, camera, None, args)
+        meas = _extract(kind, img, camera, ref_meas, args)
+    else:
+        meas = _extract(kind, img, camera, None, args)
+
+    out = {"image": args.image, "kind": kind, "width": img.shape[1], "height": img.shape[0],
+           "points": [], "lines": [], "regions": []}
+    ok = meas.valid
+    if meas.kind == "points":
+        out["points"] = [{"id": fid, "uv_px": meas.uv_px[k]} for k, fid in enumerate(meas.ids) if ok[k]]
+    elif meas.kind == "lines":
+        out["lines"] = [{"id": fid, "rho": meas.values[k, 0], "theta": meas.values[k, 1], "uv_px": meas.uv_px[k],
+                         "endpoints_px": meas.extra["endpoints_px"][k]} for k, fid in enumerate(meas.ids) if ok[k]]
+    else:
+        area = meas.extra["area_px"]
+        out["regions"] = [{"id": fid, "area_px": area[k], "centroid_px": meas.uv_px[k], "a": meas.values[k, 0],
+                           "xg": meas.values[k, 1], "yg": meas.values[k, 2], "alpha": meas.values[k, 3]}
+                          for k, fid in enumerate(meas.ids) if ok[k]]
+    out["n_features"] = len(meas)
+    out["n_valid"] = meas.n_valid
+    if ref_meas is not None:
+        both = meas.valid & ref_meas.valid
+        m = []
+        for k in np.nonzero(both)[0]:
+            d = {"id": meas.ids[k], "ref_uv_px": ref_meas.uv_px[k], "uv_px": meas.uv_px[k]}
+            if meas.kind == "lines":
+                d.update(ref_rho=ref_meas.values[k, 0], ref_theta=ref_meas.values[k, 1],
+                         rho=meas.values[k, 0], theta=meas.values[k, 1])
+            m.append(d)
+        out["matches"] = m
+        out["n_reference"] = int(ref_meas.n_valid)
+        if meas.kind == "points":
+            out["error_px"] = meas.error_px(ref_meas)
+    if args.annotate:
+        _annotate(img, meas, ref_meas, args.annotate)
+        out["annotated"] = args.annotate
+    if args.json:
+        emit_json(out)
+    else:
+        log.info("%s: %d %s found (%s)", args.image, meas.n_valid, kind, "matched to the reference" if ref_meas else "no reference")
+        for p in out["points"]:
+            log.info("  %-12s u=%8.2f v=%8.2f", p["id"], *p["uv_px"])
+        for ln in out["lines"]:
+            log.info("  %-12s rho=%+.5f theta=%+.5f rad", ln["id"], ln["rho"], ln["theta"])
+        for r in out["regions"]:
+            log.info("  %-12s area=%.1f px^2 centroid=(%.2f, %.2f)", r["id"], r["area_px"], *r["centroid_px"])
+        if ref_meas is not None:
+            log.info("  %d matches to the reference", len(out["matches"]))
+    return 0
+
+
+def _annotate(img, meas, ref_meas, path) -> None:
+    if img.ndim == 2:
+        vis = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.shape[2] == 4:
+        vis = cv2.cvtColor(img, cv2.COLOR_RGBA2BGR)
+    else:
+        vis = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    green, red, blue = (0, 200, 0), (0, 0, 255), (255, 128, 0)
+
+    def P(uv):
+        return int(round(uv[0] * 16)), int(round(uv[1] * 16))
+
+    for k in np.nonzero(meas.valid)[0]:
+        uv = meas.uv_px[k]
+        if ref_meas is not None and ref_meas.valid[k] and meas.kind == "points":
+            cv2.line(vis, P(ref_meas.uv_px[k]), P(uv), blue, 1, cv2.LINE_AA, 4)
+        if meas.kind == "lines":
+            e = meas.extra["endpoints_px"][k]
+            cv2.line(vis, P(e[0]), P(e[1]), red, 2, cv2.LINE_AA, 4)
+        elif meas.kind == "regions":
+            r = meas.extra["regions"][k]
+            if r is not None and len(r.contour_px):
+                cv2.polylines(vis, [r.contour_px.astype(np.int32).reshape(-1, 1, 2)], True, red, 1, cv2.LINE_AA)
+        cv2.drawMarker(vis, (int(round(uv[0])), int(round(uv[1]))), green, cv2.MARKER_CROSS, 8, 1, cv2.LINE_AA)
+        if len(meas) <= 64:
+            cv2.putText(vis, meas.ids[k], (int(uv[0]) + 4, int(uv[1]) - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, green, 1,
+                        cv2.LINE_AA)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), vis):
+        raise UserError(f"--annotate {path}: cannot write the image")
