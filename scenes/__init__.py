@@ -1,0 +1,35 @@
+"""scenes: scene files (TOML), targets with ground-truth geometry, the off-screen renderer,
+and the robot + camera rig.
+
+Importing ``scenes`` sets ``PYOPENGL_PLATFORM=egl`` (unless already set) before pyrender loads.
+
+>>> from scenes import load_scene, render
+>>> scene = load_scene("default")
+>>> out = render(scene, scene.rig.wTc(scene.goal))     # out.rgb, out.depth
+>>> truth = scene.truth(out.wTc)                       # projected ground truth
+"""
+
+from ._gl import GLUnavailable, gl_available
+from ._render import RenderOutput, cTgl, render, warm_up
+from ._scene import (
+    Rig,
+    Robot,
+    Scene,
+    Wall,
+    builtin_scenes,
+    line_rho_theta,
+    load_scene,
+    mount_pose,
+    polygon_area_centroid,
+    scene_from_dict,
+    wTr_of,
+)
+from ._spec import SceneError
+from ._targets import TARGET_TYPES, Checker, Dots, Frame, Poster, Region, Tag, Tape, Target
+
+__all__ = [
+    "GLUnavailable", "gl_available", "RenderOutput", "cTgl", "render", "warm_up", "Rig", "Robot",
+    "Scene", "Wall", "builtin_scenes", "line_rho_theta", "load_scene", "mount_pose",
+    "polygon_area_centroid", "scene_from_dict", "wTr_of", "SceneError", "TARGET_TYPES", "Checker",
+    "Dots", "Frame", "Poster", "Region", "Tag", "Tape", "Target",
+]

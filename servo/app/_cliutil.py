@@ -76,6 +76,8 @@ def setup_logging(verbose: bool = False) -> None:
         format="%(message)s",
         stream=sys.stderr,
     )
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # "No OpenGL_accelerate module loaded"
+    logging.getLogger("trimesh").setLevel(logging.WARNING)
 
 
 def add_json_flag(parser) -> None:

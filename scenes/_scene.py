@@ -1,0 +1,362 @@
+r"""Scenes: ground, walls, lights, targets, the robot and its camera mount, goal and start.
+
+A scene file is TOML (see ``scenes/builtin/*.toml`` and docs/scenes.md). Angles in the file are
+degrees (``*_deg``); everything in Python is SI and radians.
+
+The robot pose is q = (x, y, phi) on the ground plane; ``wTr`` puts the robot frame (x forward,
+y left, z up) at (x, y, 0) rotated by phi about world z. The camera mount ``rTc`` is the camera
+pose in the robot frame: a forward-looking OpenCV camera (z forward, x right, y down) at
+``xyz``, pitched down by ``tilt_deg`` and panned left by ``pan_deg``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vision import Camera, inv_T, make_T, rot_x, rot_z
+
+from ._spec import Fields, SceneError
+from ._targets import Target, target_from_fields
+
+__all__ = ["Rig", "Robot", "Scene", "Wall", "builtin_scenes", "load_scene", "mount_pose", "wTr_of"]
+
+BUILTIN_DIR = Path(__file__).parent / "builtin"
+
+#: camera axes in the robot frame for a level forward-looking camera: columns x_c, y_c, z_c
+rRc_LEVEL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def wTr_of(q) -> np.ndarray:
+    """Robot pose ``wTr`` (4, 4) of the planar pose q = (x, y, phi)."""
+    x, y, phi = (float(v) for v in q)
+    return make_T(rot_z(phi), [x, y, 0.0])
+
+
+def mount_pose(xyz, tilt: float = 0.0, pan: float = 0.0) -> np.ndarray:
+    """``rTc``: camera at ``xyz`` [m] in the robot frame, pitched down by ``tilt`` and panned left by ``pan`` [rad]."""
+    return make_T(rot_z(pan) @ rRc_LEVEL @ rot_x(-tilt), xyz)
+
+
+@dataclass(frozen=True)
+class Rig:
+    """The camera mount on the robot: ``rTc`` at pan 0, and the pan joint axis (robot z)."""
+
+    xyz: tuple[float, float, float] = (0.1, 0.0, 0.3)
+    tilt: float = 0.0  # rad, positive looks down
+    pan: float = 0.0  # rad, fixed pan offset; the pan joint adds to it
+
+    @property
+    def rTc(self) -> np.ndarray:
+        return mount_pose(self.xyz, self.tilt, self.pan)
+
+    def wTc(self, q, pan: float = 0.0) -> np.ndarray:
+        """Camera pose in the world for robot pose q (and pan joint angle ``pan`` [rad])."""
+        return wTr_of(q) @ mount_pose(self.xyz, self.tilt, self.pan + pan)
+
+
+@dataclass(frozen=True)
+class Robot:
+    """Differential-drive robot: wheel radius and base [m], limits, footprint radius for collisions."""
+
+    wheel_radius: float = 0.05
+    wheel_base: float = 0.3
+    wheel_speed_max: float = 20.0  # rad/s
+    v_max: float = 0.5  # m/s
+    omega_max: float = 1.5  # rad/s
+    a_max: float = 0.5  # m/s^2, tangential
+    ar_max: float = 0.5  # m/s^2, radial
+    radius: float = 0.2  # m, footprint
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A vertical box from ``p0`` to ``p1`` (world xy) of given height and thickness."""
+
+    p0: tuple[float, float]
+    p1: tuple[float, float]
+    height: float = 1.5
+    thickness: float = 0.1
+    color: tuple[float, float, float] = (0.85, 0.85, 0.8)
+
+    def distance(self, xy) -> float:
+        """Distance [m] from point ``xy`` to the wall's centre segment, minus half the thickness."""
+        p0, p1, p = np.asarray(self.p0), np.asarray(self.p1), np.asarray(xy, float)
+        d = p1 - p0
+        s = np.clip(np.dot(p - p0, d) / np.dot(d, d), 0.0, 1.0)
+        return float(np.linalg.norm(p - (p0 + s * d)) - self.thickness / 2)
+
+
+@dataclass
+class Light:
+    kind: str  # "directional", "point", "spot"
+    color: np.ndarray
+    intensity: float
+    position: np.ndarray | None = None
+    direction: np.ndarray | None = None
+
+
+@dataclass
+class Scene:
+    """A loaded scene. Build with :func:`load_scene`."""
+
+    name: str
+    description: str
+    source: str
+    camera: Camera
+    robot: Robot
+    rig: Rig
+    goal: tuple[float, float, float]
+    start: tuple[float, float, float]
+    ground_size: tuple[float, float]
+    ground_center: tuple[float, float]
+    ground_color: np.ndarray
+    background: np.ndarray
+    shading: str
+    ambient: float
+    walls: list[Wall] = field(default_factory=list)
+    lights: list[Light] = field(default_factory=list)
+    targets: list[Target] = field(default_factory=list)
+    _gl_scene: object = field(default=None, repr=False)
+
+    # ------------------------------------------------------------------ queries
+    def target(self, name: str) -> Target:
+        for t in self.targets:
+            if t.name == name:
+                return t
+        raise KeyError(f"scene {self.name!r} has no target named {name!r} (has {[t.name for t in self.targets]})")
+
+    def targets_of(self, kind: str) -> list[Target]:
+        return [t for t in self.targets if t.kind == kind]
+
+    def check_pose(self, q, what: str = "pose") -> None:
+        """Raise ``ValueError`` if the robot at q would be off the map or inside a wall."""
+        x, y, phi = (float(v) for v in q)
+        if not all(math.isfinite(v) for v in (x, y, phi)):
+            raise ValueError(f"{what}: expected finite numbers, got {q!r}")
+        cx, cy = self.ground_center
+        hx, hy = self.ground_size[0] / 2, self.ground_size[1] / 2
+        r = self.robot.radius
+        if not (cx - hx + r <= x <= cx + hx - r and cy - hy + r <= y <= cy + hy - r):
+            raise ValueError(
+                f"{what}: ({x:.3f}, {y:.3f}) is off the map of scene {self.name!r} "
+                f"(x in [{cx - hx + r:.2f}, {cx + hx - r:.2f}], y in [{cy - hy + r:.2f}, {cy + hy - r:.2f}] m)"
+            )
+        for k, w in enumerate(self.walls):
+            if w.distance((x, y)) < r:
+                raise ValueError(
+                    f"{what}: ({x:.3f}, {y:.3f}) puts the robot (radius {r} m) inside wall {k} of scene {self.name!r}"
+                )
+
+    def truth(self, wTc, camera: Camera | None = None, margin: float = 0.0) -> dict:
+        """Ground-truth features projected at camera pose ``wTc``.
+
+        Returns ``{"points": [{"id", "uv_px", "Z", "P_w"}], "lines": [{"id", "rho", "theta",
+        "uv_px", "P0_w", "P1_w", "plane_c"}], "regions": [{"id", "area_px", "centroid_px",
+        "polygon_px"}]}``: points in front of the camera and inside the image; lines whose segment
+        crosses the image (rho, theta in normalized coordinates, theta in [-pi, pi) with
+        rho >= 0, ``plane_c`` = (A, B, C, D) of the target plane in the camera frame); regions
+        entirely in front and inside the image (area and centroid of the projected polygon).
+        """
+        camera = camera or self.camera
+        wTc = np.asarray(wTc, float)
+        cTw = inv_T(wTc)
+        out = {"points": [], "lines": [], "regions": []}
+        for t in self.targets:
+            for pid, P_w in t.points:
+                uv, Z = camera.project_world(wTc, P_w[None])
+                if Z[0] > 0 and camera.in_view(uv, margin)[0]:
+                    out["points"].append({"id": pid, "uv_px": uv[0], "Z": float(Z[0]), "P_w": P_w, "target": t.name})
+            for lid, P0, P1, plane_w in t.lines:
+                seg = _line_truth(camera, wTc, cTw, P0, P1, plane_w)
+                if seg is not None:
+                    seg.update({"id": lid, "P0_w": P0, "P1_w": P1, "target": t.name})
+                    out["lines"].append(seg)
+            for rid, poly_w in t.regions:
+                uv, Z = camera.project_world(wTc, poly_w)
+                if np.all(Z > 0) and np.all(camera.in_view(uv, margin)):
+                    area, centroid = polygon_area_centroid(uv)
+                    out["regions"].append({"id": rid, "area_px": abs(area), "centroid_px": centroid,
+                                           "polygon_px": uv, "target": t.name})
+        return out
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name,
+            "description": self.description,
+            "goal": list(self.goal),
+            "start": list(self.start),
+            "targets": [t.describe() for t in self.targets],
+        }
+
+
+def polygon_area_centroid(uv) -> tuple[float, np.ndarray]:
+    """Signed area and centroid of a simple polygon (N, 2) (shoelace formula)."""
+    x, y = uv[:, 0], uv[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    a = 0.5 * cross.sum()
+    cx = ((x + xn) * cross).sum() / (6 * a)
+    cy = ((y + yn) * cross).sum() / (6 * a)
+    return float(a), np.array([cx, cy])
+
+
+def _line_truth(camera: Camera, wTc, cTw, P0_w, P1_w, plane_w):
+    import cv2
+
+    P_c = (np.vstack([P0_w, P1_w]) - wTc[:3, 3]) @ wTc[:3, :3]
+    near = 1e-3
+    if P_c[0, 2] < near and P_c[1, 2] < near:
+        return None
+    if P_c[0, 2] < near or P_c[1, 2] < near:  # clip the segment at the near plane
+        a, b = (P_c[0], P_c[1]) if P_c[0, 2] >= near else (P_c[1], P_c[0])
+        s = (a[2] - near) / (a[2] - b[2])
+        P_c = np.vstack([a, a + s * (b - a)])
+    uv, _ = camera.project(P_c)
+    ok, p0, p1 = cv2.clipLine((0, 0, camera.width, camera.height),
+                              tuple(int(round(v)) for v in uv[0]), tuple(int(round(v)) for v in uv[1]))
+    if not ok or np.hypot(p1[0] - p0[0], p1[1] - p0[1]) < 2:
+        return None
+    xy = P_c[:, :2] / P_c[:, 2:3]
+    rho, theta = line_rho_theta(xy[0], xy[1])
+    n = cTw[:3, :3] @ plane_w[:3]
+    # plane in camera frame: n_c . X_c + D_c = 0 with X_w = wRc X_c + wtc
+    D_c = float(plane_w[:3] @ wTc[:3, 3] + plane_w[3])
+    return {"rho": rho, "theta": theta, "uv_px": uv, "plane_c": np.append(n, D_c)}
+
+
+def line_rho_theta(xy0, xy1) -> tuple[float, float]:
+    """(rho, theta) of the line through two normalized points: x cos(theta) + y sin(theta) = rho,
+    with rho >= 0 and theta in [-pi, pi)."""
+    d = np.asarray(xy1, float) - np.asarray(xy0, float)
+    n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+    rho = float(n @ np.asarray(xy0, float))
+    if rho < 0:
+        n, rho = -n, -rho
+    theta = math.atan2(n[1], n[0])
+    if theta >= math.pi:
+        theta -= 2 * math.pi
+    return rho, theta
+
+
+# ---------------------------------------------------------------------- loading
+def builtin_scenes() -> list[str]:
+    """Names of the scenes shipped with vservo."""
+    return sorted(p.stem for p in BUILTIN_DIR.glob("*.toml"))
+
+
+def load_scene(name_or_path) -> Scene:
+    """Load a built-in scene by name or a scene TOML file by path.
+
+    Raises ``SceneError`` (a ``ValueError``) naming the file and field for a malformed file.
+    """
+    p = Path(str(name_or_path))
+    if not p.suffix and (BUILTIN_DIR / f"{p.name}.toml").is_file() and not p.is_file():
+        p = BUILTIN_DIR / f"{p.name}.toml"
+    if not p.is_file():
+        raise SceneError(
+            f"scene {str(name_or_path)!r}: not a built-in scene ({', '.join(builtin_scenes())}) nor a TOML file"
+        )
+    try:
+        doc = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{p}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise SceneError(f"{p}: not a text file") from None
+    return scene_from_dict(doc, str(p), p.parent)
+
+
+def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None) -> Scene:
+    """Build a scene from a parsed TOML document (see :func:`load_scene`)."""
+    base = base or Path.cwd()
+    f = Fields(doc, source)
+    name = f.str("name", Path(source).stem)
+    description = f.str("description", "")
+
+    cam = f.table_("camera", {})
+    width, height = cam.int("width", 640, lo=8), cam.int("height", 480, lo=8)
+    if cam.has("fx"):
+        camera = Camera(cam.num("fx", positive=True), cam.num("fy", positive=True),
+                        cam.num("cx", (width - 1) / 2), cam.num("cy", (height - 1) / 2), width, height)
+    else:
+        c = Camera.from_fov(width, height, cam.num("hfov_deg", 60.0, lo=5, hi=170))
+        camera = c
+    cam.check_unknown()
+
+    rb = f.table_("robot", {})
+    robot = Robot(
+        wheel_radius=rb.num("wheel_radius", 0.05, positive=True),
+        wheel_base=rb.num("wheel_base", 0.3, positive=True),
+        wheel_speed_max=rb.num("wheel_speed_max", 20.0, positive=True),
+        v_max=rb.num("v_max", 0.5, positive=True),
+        omega_max=rb.num("omega_max", 1.5, positive=True),
+        a_max=rb.num("a_max", 0.5, positive=True),
+        ar_max=rb.num("ar_max", 0.5, positive=True),
+        radius=rb.num("radius", 0.2, positive=True),
+    )
+    mt = rb.table_("mount", {})
+    rig = Rig(tuple(mt.vec("xyz", 3, [0.1, 0.0, 0.3])), math.radians(mt.num("tilt_deg", 0.0, lo=-89, hi=89)),
+              math.radians(mt.num("pan_deg", 0.0, lo=-180, hi=180)))
+    mt.check_unknown()
+    rb.check_unknown()
+
+    g = f.table_("ground", {})
+    ground_size = tuple(g.vec("size", 2, [10.0, 10.0]))
+    if min(ground_size) <= 0:
+        g.fail("size", f"expected two sizes > 0 m, got {list(ground_size)}")
+    ground_center = tuple(g.vec("center", 2, [0.0, 0.0]))
+    ground_color = g.color("color", [0.55, 0.55, 0.55])
+    g.check_unknown()
+
+    walls = []
+    for w in f.tables("walls"):
+        p0, p1 = w.vec("from", 2), w.vec("to", 2)
+        if np.allclose(p0, p1):
+            w.fail("to", "a wall needs two different end points")
+        walls.append(Wall(tuple(p0), tuple(p1), w.num("height", 1.5, positive=True), w.num("thickness", 0.1, positive=True),
+                          tuple(w.color("color", [0.85, 0.85, 0.8]))))
+        w.check_unknown()
+
+    lights = []
+    for lf in f.tables("lights"):
+        kind = lf.str("type", choices=("directional", "point", "spot"))
+        light = Light(kind, lf.color("color", [1.0, 1.0, 1.0]), lf.num("intensity", 3.0, lo=0))
+        if kind == "directional":
+            light.direction = lf.vec("direction", 3)
+            if np.linalg.norm(light.direction) == 0:
+                lf.fail("direction", "expected a non-zero vector")
+        else:
+            light.position = lf.vec("position", 3)
+            light.direction = lf.vec("direction", 3, [0.0, 0.0, -1.0])
+        lights.append(light)
+        lf.check_unknown()
+
+    targets = []
+    names = set()
+    for i, tf in enumerate(f.tables("targets")):
+        t = target_from_fields(tf, i, base)
+        if t.name in names:
+            tf.fail("name", f"duplicate target name {t.name!r}")
+        names.add(t.name)
+        targets.append(t)
+
+    shading = f.str("shading", "flat", choices=("flat", "lit"))
+    ambient = f.num("ambient", 0.35, lo=0, hi=1)
+    background = f.color("background", [0.75, 0.8, 0.85])
+    scene = Scene(
+        name=name, description=description, source=source, camera=camera, robot=robot, rig=rig,
+        goal=f.pose("goal"), start=f.pose("start"), ground_size=ground_size, ground_center=ground_center,
+        ground_color=ground_color, background=background, shading=shading, ambient=ambient,
+        walls=walls, lights=lights, targets=targets,
+    )
+    f.check_unknown()
+    for key in ("goal", "start"):
+        try:
+            scene.check_pose(getattr(scene, key), f"{source}: {key}")
+        except ValueError as exc:
+            raise SceneError(str(exc)) from None
+    return scene

@@ -1,0 +1,360 @@
+r"""Targets and their ground-truth geometry in the world frame.
+
+A planar target has a frame ``t``: x to the right and y up as seen by a viewer facing it, z out
+of its front face (towards the viewer). Its features lie exactly in the plane z_t = 0; backing
+plates sit 1 mm behind (z_t = -1 mm), so that the ground truth is the rendered geometry.
+
+Every target offers
+
+- ``points``: ``[(id, P_w (3,))]`` (dot centres, tag corners TL, TR, BR, BL, checker corners);
+- ``lines``: ``[(id, P0_w, P1_w, plane_w (4,))]`` with ``plane_w`` = (A, B, C, D) of a plane
+  through the line, A X + B Y + C Z + D = 0 in the world frame;
+- ``regions``: ``[(id, polygon_w (N, 3))]`` (the rendered polygon itself);
+- ``parts``: what the renderer draws, ``Part(vertices_t (N, 3), faces (M, 3), color, uv, texture)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from vision import make_T
+
+from ._spec import Fields
+
+__all__ = ["Part", "Target", "TARGET_TYPES", "target_from_fields", "plane_pose"]
+
+PLATE_OFFSET = -1e-3  # backing plates 1 mm behind the feature plane
+
+TAG_FAMILIES = {
+    "apriltag36h11": (cv2.aruco.DICT_APRILTAG_36h11, 8),  # (dictionary, cells incl. black border)
+    "aruco4x4_50": (cv2.aruco.DICT_4X4_50, 6),
+    "aruco5x5_100": (cv2.aruco.DICT_5X5_100, 7),
+}
+
+
+@dataclass
+class Part:
+    """A flat-coloured or textured triangle mesh in the target frame."""
+
+    vertices: np.ndarray  # (N, 3) [m], target frame
+    faces: np.ndarray  # (M, 3) int
+    color: np.ndarray = field(default_factory=lambda: np.ones(3))  # RGB in [0, 1]
+    uv: np.ndarray | None = None  # (N, 2) texture coordinates, (0, 0) = image top-left
+    texture: np.ndarray | None = None  # (H, W, 3) uint8 RGB
+
+
+def quad(w: float, h: float, z: float = 0.0, cx: float = 0.0, cy: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rectangle w x h centred at (cx, cy) in the plane z: vertices TL, TR, BR, BL, faces, uv."""
+    v = np.array(
+        [[cx - w / 2, cy + h / 2, z], [cx + w / 2, cy + h / 2, z], [cx + w / 2, cy - h / 2, z], [cx - w / 2, cy - h / 2, z]]
+    )
+    faces = np.array([[0, 3, 2], [0, 2, 1]])  # counter-clockwise seen from +z
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    return v, faces, uv
+
+
+def disk_polygon(radius: float, n: int = 96, cx: float = 0.0, cy: float = 0.0) -> np.ndarray:
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return np.column_stack([cx + radius * np.cos(a), cy + radius * np.sin(a)])
+
+
+def polygon_part(poly2: np.ndarray, color, z: float = 0.0) -> Part:
+    """A convex or star-shaped (around its mean) polygon as a triangle fan."""
+    n = len(poly2)
+    centre = poly2.mean(axis=0)
+    v = np.vstack([np.append(centre, z), np.column_stack([poly2, np.full(n, z)])])
+    faces = np.array([[0, 1 + i, 1 + (i + 1) % n] for i in range(n)])
+    # orient counter-clockwise seen from +z
+    if _signed_area(poly2) < 0:
+        faces = faces[:, [0, 2, 1]]
+    return Part(v, faces, np.asarray(color, float))
+
+
+def _signed_area(p: np.ndarray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def plane_pose(f: Fields) -> np.ndarray:
+    """``wTt`` of a planar target from ``position`` and ``facing_deg`` (wall) or ``floor = true``.
+
+    - ``facing_deg = psi``: vertical target whose front faces the world direction
+      (cos psi, sin psi, 0); its y axis is world up.
+    - ``floor = true`` (+ optional ``yaw_deg``): lying on the ground facing up; its y axis points
+      along world yaw ``yaw_deg`` (default 90, i.e. world +y).
+    - ``rpy_deg = [r, p, y]``: any orientation (extrinsic xyz Euler angles of the target frame).
+    """
+    from scipy.spatial.transform import Rotation
+
+    p = f.vec("position", 3)
+    if f.has("rpy_deg"):
+        R = Rotation.from_euler("xyz", f.vec("rpy_deg", 3), degrees=True).as_matrix()
+    elif f.bool("floor", False):
+        yaw = math.radians(f.num("yaw_deg", 90.0))
+        y_t = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        z_t = np.array([0.0, 0.0, 1.0])
+        R = np.column_stack([np.cross(y_t, z_t), y_t, z_t])
+    else:
+        psi = math.radians(f.num("facing_deg"))
+        z_t = np.array([math.cos(psi), math.sin(psi), 0.0])
+        y_t = np.array([0.0, 0.0, 1.0])
+        R = np.column_stack([np.cross(y_t, z_t), y_t, z_t])
+    return make_T(R, p)
+
+
+class Target:
+    """Base class: a named planar target with a pose ``wTt`` and parts drawn in its frame."""
+
+    kind = "target"
+
+    def __init__(self, name: str, wTt: np.ndarray):
+        self.name = name
+        self.wTt = np.asarray(wTt, float)
+        self.parts: list[Part] = []
+        self._points: list[tuple[str, np.ndarray]] = []  # target frame
+        self._lines: list[tuple[str, np.ndarray, np.ndarray]] = []  # target frame, in plane z=0
+        self._regions: list[tuple[str, np.ndarray]] = []  # target frame polygons (N, 3)
+
+    def _to_w(self, P_t) -> np.ndarray:
+        P = np.atleast_2d(np.asarray(P_t, float))
+        return P @ self.wTt[:3, :3].T + self.wTt[:3, 3]
+
+    @property
+    def plane_w(self) -> np.ndarray:
+        """(A, B, C, D) of the target plane z_t = 0 in the world frame (unit normal = z_t)."""
+        n = self.wTt[:3, 2]
+        return np.append(n, -float(n @ self.wTt[:3, 3]))
+
+    @property
+    def points(self):
+        return [(i, self._to_w(P)[0]) for i, P in self._points]
+
+    @property
+    def points_t(self):
+        """Feature points in the target frame: ``[(id, P_t (3,))]``."""
+        return list(self._points)
+
+    @property
+    def lines(self):
+        return [(i, self._to_w(a)[0], self._to_w(b)[0], self.plane_w) for i, a, b in self._lines]
+
+    @property
+    def regions(self):
+        return [(i, self._to_w(poly)) for i, poly in self._regions]
+
+    def describe(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "wTt": self.wTt.tolist()}
+
+
+class Dots(Target):
+    """Dark disks on a white plate; ``points`` are the disk centres ("dot0", ...)."""
+
+    kind = "dots"
+
+    def __init__(self, name, wTt, centres, radius, color, plate, plate_color, id_prefix="dot", segments=96):
+        super().__init__(name, wTt)
+        self.radius = radius
+        self.centres = np.asarray(centres, float)
+        if plate is not None:
+            v, f, _ = quad(plate[0], plate[1], PLATE_OFFSET)
+            self.parts.append(Part(v, f, plate_color))
+        for k, c in enumerate(self.centres):
+            poly = disk_polygon(radius, segments, c[0], c[1])
+            self.parts.append(polygon_part(poly, color))
+            self._points.append((f"{id_prefix}{k}", np.array([c[0], c[1], 0.0])))
+            self._regions.append((f"{id_prefix}{k}", np.column_stack([poly, np.zeros(len(poly))])))
+
+
+class Tag(Target):
+    """An AprilTag / ArUco marker with a white quiet zone; corners "tag<ID>:0..3" (TL, TR, BR, BL)."""
+
+    kind = "tag"
+
+    def __init__(self, name, wTt, family, marker_id, size, quiet_cells=1.5, px_per_cell=24):
+        super().__init__(name, wTt)
+        if family not in TAG_FAMILIES:
+            raise ValueError(f"tag family: expected one of {sorted(TAG_FAMILIES)}, got {family!r}")
+        dict_id, cells = TAG_FAMILIES[family]
+        dictionary = cv2.aruco.getPredefinedDictionary(dict_id)
+        self.family, self.marker_id, self.size = family, int(marker_id), float(size)
+        side = cells * px_per_cell
+        marker = cv2.aruco.generateImageMarker(dictionary, self.marker_id, side, borderBits=1)
+        q = int(round(quiet_cells * px_per_cell))
+        img = cv2.copyMakeBorder(marker, q, q, q, q, cv2.BORDER_CONSTANT, value=255)
+        total = size * img.shape[0] / side
+        v, f, uv = quad(total, total, 0.0)
+        self.parts.append(Part(v, f, np.ones(3), uv, cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)))
+        s = size / 2
+        for k, c in enumerate([(-s, s), (s, s), (s, -s), (-s, -s)]):
+            self._points.append((f"tag{self.marker_id}:{k}", np.array([c[0], c[1], 0.0])))
+        self._regions.append((f"tag{self.marker_id}", np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]])))
+
+    @property
+    def object_points(self) -> np.ndarray:
+        """Corner coordinates in the target frame (4, 3), TL, TR, BR, BL (IPPE_SQUARE order)."""
+        return np.array([P for _, P in self._points])
+
+
+class Frame(Target):
+    """A dark rectangular frame (door frame): its 4 outer and 4 inner edges are lines."""
+
+    kind = "frame"
+
+    def __init__(self, name, wTt, width, height, bar, color):
+        super().__init__(name, wTt)
+        W, H, b = width / 2, height / 2, bar
+        for cx, cy, w, h in [(0, H - b / 2, 2 * W, b), (0, -H + b / 2, 2 * W, b),
+                             (-W + b / 2, 0, b, 2 * H - 2 * b), (W - b / 2, 0, b, 2 * H - 2 * b)]:
+            v, f, _ = quad(w, h, 0.0, cx, cy)
+            self.parts.append(Part(v, f, color))
+        for tag, (w, h) in (("outer", (W, H)), ("inner", (W - b, H - b))):
+            c = {"tl": (-w, h), "tr": (w, h), "br": (w, -h), "bl": (-w, -h)}
+            for side, (a, bb) in {"top": ("tl", "tr"), "right": ("tr", "br"), "bottom": ("br", "bl"), "left": ("bl", "tl")}.items():
+                self._lines.append((f"{name}:{tag}_{side}", np.array([*c[a], 0.0]), np.array([*c[bb], 0.0])))
+
+
+class Tape(Target):
+    """Straight tape strips lying in the target plane; each strip's two long edges are lines."""
+
+    kind = "tape"
+
+    def __init__(self, name, wTt, segments, width, color):
+        super().__init__(name, wTt)
+        for k, (p0, p1) in enumerate(segments):
+            p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+            d = (p1 - p0) / np.linalg.norm(p1 - p0)
+            n = np.array([-d[1], d[0]]) * width / 2
+            poly = np.array([p0 + n, p1 + n, p1 - n, p0 - n])
+            self.parts.append(polygon_part(poly, color))
+            self._lines.append((f"{name}:{k}:left", np.append(p0 + n, 0.0), np.append(p1 + n, 0.0)))
+            self._lines.append((f"{name}:{k}:right", np.append(p0 - n, 0.0), np.append(p1 - n, 0.0)))
+
+
+class Region(Target):
+    """A flat-coloured disk or polygon (an area target); ``regions`` is the rendered polygon."""
+
+    kind = "region"
+
+    def __init__(self, name, wTt, polygon2, color, plate=None, plate_color=(1, 1, 1)):
+        super().__init__(name, wTt)
+        poly = np.asarray(polygon2, float)
+        if plate is not None:
+            v, f, _ = quad(plate[0], plate[1], PLATE_OFFSET)
+            self.parts.append(Part(v, f, np.asarray(plate_color, float)))
+        self.parts.append(polygon_part(poly, color))
+        self._regions.append((name, np.column_stack([poly, np.zeros(len(poly))])))
+        self._points.append((f"{name}:centre", np.array([*poly.mean(axis=0), 0.0])))
+
+
+class Poster(Target):
+    """A textured photograph; its 4 corners are points "<name>:0..3" (TL, TR, BR, BL)."""
+
+    kind = "poster"
+
+    def __init__(self, name, wTt, image_rgb, width):
+        super().__init__(name, wTt)
+        self.image = image_rgb
+        h_px, w_px = image_rgb.shape[:2]
+        self.width, self.height = float(width), float(width) * h_px / w_px
+        v, f, uv = quad(self.width, self.height, 0.0)
+        self.parts.append(Part(v, f, np.ones(3), uv, image_rgb))
+        for k in range(4):
+            self._points.append((f"{name}:{k}", v[k].copy()))
+        self._regions.append((name, v.copy()))
+
+    def image_to_target(self, uv_img) -> np.ndarray:
+        """Texture pixel coordinates (N, 2) -> target-frame points (N, 3) on the poster."""
+        uv_img = np.atleast_2d(np.asarray(uv_img, float))
+        h_px, w_px = self.image.shape[:2]
+        x = (uv_img[:, 0] + 0.5) / w_px * self.width - self.width / 2
+        y = self.height / 2 - (uv_img[:, 1] + 0.5) / h_px * self.height
+        return np.column_stack([x, y, np.zeros(len(x))])
+
+
+class Checker(Target):
+    """A checkerboard; inner corners are points "<name>:r,c" (row from the top, column from the left)."""
+
+    kind = "checker"
+
+    def __init__(self, name, wTt, rows, cols, square, color=(0, 0, 0), plate_color=(1, 1, 1)):
+        super().__init__(name, wTt)
+        W, H = cols * square, rows * square
+        v, f, _ = quad(W + 2 * square, H + 2 * square, PLATE_OFFSET)
+        self.parts.append(Part(v, f, np.asarray(plate_color, float)))
+        for r in range(rows):
+            for c in range(cols):
+                if (r + c) % 2 == 0:
+                    v, f, _ = quad(square, square, 0.0, -W / 2 + (c + 0.5) * square, H / 2 - (r + 0.5) * square)
+                    self.parts.append(Part(v, f, np.asarray(color, float)))
+        for r in range(1, rows):
+            for c in range(1, cols):
+                self._points.append((f"{name}:{r},{c}", np.array([-W / 2 + c * square, H / 2 - r * square, 0.0])))
+
+
+TARGET_TYPES = ("dots", "tag", "frame", "tape", "disk", "polygon", "poster", "checker")
+
+
+def _load_image(f: Fields, key: str, base: Path) -> np.ndarray:
+    rel = f.str(key)
+    candidates = [base / rel, Path(__file__).parent / "assets" / rel]
+    for p in candidates:
+        if p.is_file():
+            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+            if img is None:
+                f.fail(key, f"cannot read image {str(p)!r}")
+            return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    f.fail(key, f"image not found: {rel!r} (looked in {base} and the built-in assets)")
+
+
+def target_from_fields(f: Fields, index: int, base: Path) -> Target:
+    """Build a target from its ``[[targets]]`` table."""
+    kind = f.str("type", choices=TARGET_TYPES)
+    name = f.str("name", f"{kind}{index}")
+    wTt = plane_pose(f)
+    if kind == "dots":
+        if f.has("points"):
+            centres = f.array("points", 2)
+        else:
+            sx, sy = f.vec("spacing", 2)
+            centres = np.array([[-sx / 2, sy / 2], [sx / 2, sy / 2], [sx / 2, -sy / 2], [-sx / 2, -sy / 2]])
+        plate = f.vec("plate", 2, None)
+        t = Dots(name, wTt, centres, f.num("radius", positive=True), f.color("color", [0, 0, 0]),
+                 None if plate is None else tuple(plate), f.color("plate_color", [1.0, 1.0, 1.0]),
+                 f.str("id_prefix", "dot"))
+    elif kind == "tag":
+        fam = f.str("family", "apriltag36h11", choices=tuple(TAG_FAMILIES))
+        t = Tag(name, wTt, fam, f.int("id", lo=0), f.num("size", positive=True), f.num("quiet_cells", 1.5, lo=1.0))
+    elif kind == "frame":
+        t = Frame(name, wTt, f.num("width", positive=True), f.num("height", positive=True),
+                  f.num("bar", positive=True), f.color("color", [0.1, 0.1, 0.1]))
+    elif kind == "tape":
+        segs = f.raw("segments")
+        try:
+            segs = np.asarray(segs, float)
+            assert segs.ndim == 3 and segs.shape[1:] == (2, 2)
+        except (AssertionError, TypeError, ValueError):
+            f.fail("segments", f"expected a list of [[x0, y0], [x1, y1]] pairs, got {segs!r}")
+        t = Tape(name, wTt, segs, f.num("width", positive=True), f.color("color", [0.1, 0.1, 0.1]))
+    elif kind == "disk":
+        plate = f.vec("plate", 2, None)
+        t = Region(name, wTt, disk_polygon(f.num("radius", positive=True), f.int("segments", 96, lo=8)),
+                   f.color("color", [0.8, 0.1, 0.1]), None if plate is None else tuple(plate),
+                   f.color("plate_color", [1.0, 1.0, 1.0]))
+    elif kind == "polygon":
+        plate = f.vec("plate", 2, None)
+        t = Region(name, wTt, f.array("vertices", 2, min_rows=3), f.color("color", [0.1, 0.1, 0.8]),
+                   None if plate is None else tuple(plate), f.color("plate_color", [1.0, 1.0, 1.0]))
+    elif kind == "poster":
+        t = Poster(name, wTt, _load_image(f, "image", base), f.num("width", positive=True))
+    else:  # checker
+        t = Checker(name, wTt, f.int("rows", lo=2), f.int("cols", lo=2), f.num("square", positive=True))
+    for key in ("position", "facing_deg", "floor", "yaw_deg", "rpy_deg"):
+        f.read.add(key)
+    f.check_unknown()
+    return t
+
