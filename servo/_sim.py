@@ -421,7 +421,8 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     law = Law(gain=cfg.gain, L_from=cfg.interaction, stop_error=cfg.stop_error, mu=cfg.mu, warn_margin=False)
     d_ref = max(np.linalg.norm(pose_of(cfg.start)[:3, 3] - meas.centroid_w), np.linalg.norm(goal_wTc[:3, 3] - meas.centroid_w))
     state = np.array(cfg.start, dtype=float)
-    hist_e, hist_p, hist_m = [], [], []
+    hist_e, hist_p, hist_m, hist_pe, hist_re = [], [], [], [], []
+    inv_goal = inv_T(goal_wTc)
     reason, converged, steps = "max_steps", False, cfg.max_steps
     q_dot0 = None
     min_margin = math.inf
@@ -456,6 +457,9 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
             hist_e.append(err)
             hist_p.append(wTc[:3, 3].copy())
             hist_m.append(step.margin)
+            cdTc_k = inv_goal @ wTc
+            hist_pe.append(float(np.linalg.norm(cdTc_k[:3, 3])))
+            hist_re.append(float(np.linalg.norm(thetau(cdTc_k[:3, :3]))))
         min_margin = min(min_margin, step.margin)
         if not math.isfinite(err):
             reason, steps = "diverged", k
@@ -478,6 +482,7 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
         final_position_error_m=float(np.linalg.norm(cdTc[:3, 3])),
         final_rotation_error_rad=float(np.linalg.norm(thetau(cdTc[:3, :3]))),
         seed=cfg.seed,
-        history={"error_norm": hist_e, "camera_position": [p.tolist() for p in hist_p], "margin": hist_m},
+        history={"error_norm": hist_e, "camera_position": [p.tolist() for p in hist_p], "margin": hist_m,
+                 "position_error_m": hist_pe, "rotation_error_rad": hist_re},
         min_margin=float(min_margin), max_wheel_speed=max_wheel, points_always_in_view=in_view_all,
     )

@@ -94,7 +94,7 @@ def test_wTr():
         (lambda s: s.replace("goal = [1.0, 0.0, 0.0]", "goal = [99.0, 0.0, 0.0]"), r"goal: .* is off the map"),
         (lambda s: s + "\n[camera]\nhfov = 3\n", r"camera\.hfov: unknown field"),
         (lambda s: s.replace("spacing = [0.1, 0.1]", "spacing = 3"), r"targets\[0\]\.spacing: expected a list of 2 numbers"),
-        (lambda s: s + "\n[[walls]]\nfrom = [0.5, -1]\nto = [0.5, 1]\n", r"start: .* inside wall 0"),
+        (lambda s: s + "\n[[walls]]\nfrom = [0.1, -1]\nto = [0.1, 1]\n", r"start: .* inside wall 0"),
         (lambda s: s + "\nstart2 = 1\n", r"start2: unknown field"),
         (lambda s: s.replace("[[targets]]", "[[targets]\n"), r"not valid TOML"),
     ],
