@@ -423,8 +423,12 @@ class MomentFeature:
 def thetau_interaction(tu) -> Mat:
     r"""Interaction (3, 3) of θu of ``cdRc`` w.r.t. the camera angular velocity (camera frame).
 
-    .. math:: L_{\theta u} = I - \frac{\theta}{2}[u]_\times
+    .. math:: L_{\theta u} = I + \frac{\theta}{2}[u]_\times
               + \left(1 - \frac{\mathrm{sinc}\,\theta}{\mathrm{sinc}^2(\theta/2)}\right)[u]_\times^2
+
+    (the inverse right Jacobian of SO(3)). The camera rotates by ``cdRc <- cdRc exp([w]x dt)``
+    (body angular velocity), hence **+** θ/2: the often-quoted ``I - θ/2 [u]x`` is for the other
+    composition side; finite differences decide (``tests/servo``). ``L_θu θu = θu`` either way.
     """
     tu = np.asarray(tu, dtype=float).reshape(3)
     th = float(np.linalg.norm(tu))
@@ -433,7 +437,7 @@ def thetau_interaction(tu) -> Mat:
     U = skew(tu / th)
     sinc = math.sin(th) / th
     sinc2 = math.sin(th / 2) / (th / 2)
-    return np.eye(3) - 0.5 * th * U + (1.0 - sinc / (sinc2 * sinc2)) * (U @ U)
+    return np.eye(3) + 0.5 * th * U + (1.0 - sinc / (sinc2 * sinc2)) * (U @ U)
 
 
 @dataclass(frozen=True, eq=False)
