@@ -6,9 +6,20 @@ Imports only ``vision`` (for ``wrap_angle``) and third-party libraries.
 """
 
 from ._io import load_path, load_path_csv, load_path_toml, read_csv_columns
+from ._mpc import (
+    B_C,
+    MPCTracker,
+    PredictionModel,
+    QPTracker,
+    error_dynamics,
+    error_jacobians,
+    tracking_error,
+)
 from ._paths import ClothoidPath, HermitePath, ParametricPath, Path, SplinePath, path_between_poses
 from ._profile import InfeasibleProfile, Profile, turning_points, velocity_profile
+from ._pso import PSOResult, PSOTracker, pso_minimize
 from ._robot import DiffDrive, Unicycle, unicycle_jacobian, unicycle_step
+from ._track import TRACKERS, Tracker, TrackResult, make_tracker, track
 from ._trajectory import (
     BUILTIN_TRAJECTORIES,
     Trajectory,
@@ -20,6 +31,9 @@ from ._trajectory import (
 )
 
 __all__ = [
+    "B_C", "MPCTracker", "PredictionModel", "QPTracker", "error_dynamics", "error_jacobians",
+    "tracking_error", "PSOResult", "PSOTracker", "pso_minimize", "TRACKERS", "Tracker",
+    "TrackResult", "make_tracker", "track",
     "BUILTIN_TRAJECTORIES", "ClothoidPath", "DiffDrive", "HermitePath", "InfeasibleProfile",
     "ParametricPath", "Path", "Profile", "SplinePath", "Trajectory", "Unicycle",
     "builtin_trajectory", "circle", "figure8", "load_path", "load_path_csv", "load_path_toml",
