@@ -114,7 +114,16 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
     if refine == "edges":
         cells = 2 + _BITS.get(family, 6)
         for i in range(len(cs)):
-            cs[i] = refine_quad_edges(gray, cs[i], cells=cells)
+            q0 = cs[i].copy()
+            for _ in range(3):  # re-centre the profiles on the refined sides
+                q1 = refine_quad_edges(gray, cs[i], cells=cells)
+                moved = float(np.max(np.linalg.norm(q1 - cs[i], axis=1)))
+                cs[i] = q1
+                if moved < 0.05:
+                    break
+            cell = np.mean(np.linalg.norm(q0 - np.roll(q0, -1, axis=0), axis=1)) / cells
+            if np.max(np.linalg.norm(cs[i] - q0, axis=1)) > max(3.0, 0.8 * cell):
+                cs[i] = q0  # refinement ran away: keep OpenCV's corners
     order = np.argsort(ids, kind="stable")
     ids, cs = ids[order], cs[order]
     _, first = np.unique(ids, return_index=True)
@@ -180,6 +189,6 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
         if abs(p[2]) < 1e-12:
             return q
         out[k] = p[:2] / p[2]
-    if np.max(np.linalg.norm(out - q, axis=1)) > max(2.0, 0.5 * side / cells):
+    if np.max(np.linalg.norm(out - q, axis=1)) > max(3.0, 0.8 * side / cells):
         return q
     return out
