@@ -331,7 +331,7 @@ class QPTracker(_TrackerBase):
         r_, c_ = np.nonzero(np.tril(np.ones((nU, nU))))
         self._prow, self._pcol = c_, r_  # P[prow, pcol] with prow <= pcol, column-major order
         self._osqp = osqp
-        self._settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, polish=False, warm_starting=True,
+        self._settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
                               max_iter=max_iter, check_termination=10)
         self._solver = None
         self._prev_u = None
@@ -386,7 +386,7 @@ class QPTracker(_TrackerBase):
             if self._prev_U is not None:
                 x0 = np.concatenate([self._prev_U[2:], self._prev_U[-2:]])
                 self._solver.warm_start(x=x0)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         self.status = str(res.info.status)
         self.iterations = int(res.info.iter)
         U = np.asarray(res.x, float)

@@ -147,7 +147,7 @@ def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar:
             w = sk
             src = k
         tk = wtp[k]
-        if tk < w:
+        if tk <= w:
             w = tk
             src = k
         W[k] = w
