@@ -326,7 +326,8 @@ class SwitchingIBVSPBVS:
     Call: ``law(s, s_star, pose, pose_star, *, mode, border_px=inf) -> ServoStep`` where
     ``pose``/``pose_star`` are PoseFeature sets, ``mode`` the previous mode ("ibvs"/"pbvs") and
     ``border_px`` the smallest distance of a point to the border [px]. The returned step's
-    ``mode`` is the one to pass next time.
+    ``mode`` is the one to pass next time. In PBVS mode the step's ``e``/``L``/``margin`` are
+    PBVS's, while ``error_norm``/``converged`` always refer to the image error (stop criterion).
     """
 
     ibvs: IBVS = field(default_factory=IBVS)

@@ -20,6 +20,9 @@ Extra keys (all optional):
 - ``[start]``/``[goal]``: ``wTc``, or ``position`` + ``rotvec`` (rad) / ``rotvec_deg``; for the
   unicycle ``x``, ``y``, ``phi_deg`` (and ``pan_deg``).
 - ``[mount]`` (unicycle): ``offset`` [m] (robot frame), ``tilt_deg`` (down), ``yaw_deg``.
+- ``features = "moments"`` controls (xn, yn, an, alpha): 4 of 6 DOF, and alpha is undefined
+  for a target with 4-fold symmetry (a square): use an irregular polygon; convergence is then
+  in feature space, the pose error is reported as is.
 - ``[unicycle]``: ``wheel_radius``, ``wheel_base`` [m], ``max_wheel_speed`` [rad/s], ``pan``
   (bool), ``max_pan_rate`` [rad/s].
 """
