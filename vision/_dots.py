@@ -31,6 +31,8 @@ from ._image import as_gray
 
 __all__ = ["DotSet", "detect_dots", "circle_centre", "ellipse_conic"]
 
+_K5 = np.ones((5, 5), np.uint8)
+
 
 @dataclass(frozen=True)
 class DotSet:
@@ -141,18 +143,14 @@ def detect_dots(
         xa, ya, xb, yb = max(0, x - m), max(0, y - m), min(W, x + w + m), min(H, y + h + m)
         lab = labels[ya:yb, xa:xb] == k
         roi = gf[ya:yb, xa:xb]
-        lab8 = lab.astype(np.uint8)
-        inner = cv2.dilate(lab8, np.ones((5, 5), np.uint8)).astype(bool)   # blob + 2 px edge
-        outer = cv2.dilate(lab8, np.ones((9, 9), np.uint8)).astype(bool)
-        ring = outer & ~inner
-        if ring.sum() < 8:
-            continue
+        inner = cv2.dilate(lab.astype(np.uint8), _K5).astype(bool)   # blob + 2 px edge band
         other = (labels[ya:yb, xa:xb] > 0) & ~lab
-        ring &= ~other
+        ring = ~inner & ~other                                        # local background around it
         if ring.sum() < 8:
             continue
         bg = float(np.median(roi[ring]))
-        fg = float(np.percentile(roi[lab], 10))
+        vals = roi[lab]
+        fg = float(np.partition(vals, len(vals) // 10)[len(vals) // 10])
         c = bg - fg
         if c < min_contrast:
             continue

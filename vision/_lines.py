@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ._image import as_gray, edge_offsets, fit_line_tls
+from ._image import as_gray, edge_offsets
 
 __all__ = ["LineSet", "detect_lines", "match_lines", "LineMatch", "line_from_points", "nearest_representative"]
 
@@ -153,7 +153,7 @@ def detect_lines(
     order = np.argsort(-length)
     used = np.zeros(len(a), bool)
     cos_tol = np.cos(np.radians(merge_angle_deg))
-    out_n, out_c, out_ends, out_len = [], [], [], []
+    out_n, out_c, out_ends, out_len, out_members = [], [], [], [], []
     for i in order:
         if used[i]:
             continue
@@ -172,8 +172,8 @@ def detect_lines(
             c_i = (L[:, None] * m).sum(0) / L.sum()
             D = m - c_i
             S = (L[:, None, None] * (D[:, :, None] * D[:, None, :] + dd[:, :, None] * dd[:, None, :] / 12.0)).sum(0)
-            _, vec = np.linalg.eigh(S)
-            n_new = vec[:, 0]
+            phi = 0.5 * np.arctan2(2.0 * S[0, 1], S[0, 0] - S[1, 1])  # direction of the line
+            n_new = np.array([-np.sin(phi), np.cos(phi)])
             n_i = n_new if n_new @ n_i >= 0 else -n_new
         total = float(length[members].sum())
         if total < min_length_px:
@@ -183,12 +183,7 @@ def detect_lines(
         t_dir = np.array([-n_i[1], n_i[0]])
         ts = np.concatenate([(a[members] - c_i) @ t_dir, (b[members] - c_i) @ t_dir])
         ends = np.array([c_i + ts.min() * t_dir, c_i + ts.max() * t_dir])
-        if refine:
-            n_r, c_r = _refine(gray, a[members], b[members], n_i)
-            if n_r is not None:
-                n_i, c_i = n_r, c_r
-                t_dir = np.array([-n_i[1], n_i[0]])
-                ends = c_i + np.outer(((ends - c_i) @ t_dir), t_dir)
+        out_members.append(np.nonzero(members)[0])
         out_n.append(n_i)
         out_c.append(c_i)
         out_ends.append(ends)
@@ -197,11 +192,13 @@ def detect_lines(
             break
     if not out_n:
         return _empty()
-    ends = np.array(out_ends)
+    n_px, c_px, ends = np.array(out_n), np.array(out_c), np.array(out_ends)
+    if refine:
+        n_px, c_px, ends = _refine_all(gray, a, b, out_members, n_px, c_px, ends)
+    ends = np.asarray(ends)
     # oriented line through the endpoints in normalized coordinates (distortion: endpoints only)
     xy0 = camera.pixel_to_normalized(ends[:, 0])
     xy1 = camera.pixel_to_normalized(ends[:, 1])
-    n_px = np.array(out_n)
     # order the endpoints so that the normal (d_y, -d_x) of 0->1 is the dark->light normal
     t_px = ends[:, 1] - ends[:, 0]
     right = np.column_stack([t_px[:, 1], -t_px[:, 0]])
@@ -212,29 +209,51 @@ def detect_lines(
     return LineSet(rho, theta, ends, np.array(out_len))
 
 
-def _refine(gray, a, b, n):
-    """Refit a line from edge crossings sampled along its member segments."""
-    pts = []
-    for p, q in zip(a, b):
-        L = np.linalg.norm(q - p)
-        k = max(2, int(L / 4))
-        t = np.linspace(0.1, 0.9, k)
-        pts.append(p[None] + t[:, None] * (q - p)[None])
-    P = np.concatenate(pts)
-    c0 = P.mean(axis=0)
-    P = P - np.outer((P - c0) @ n, n)  # project onto the current line
-    off, ok = edge_offsets(gray, P, n, 2.5)
-    if ok.sum() < 6:
-        return None, None
-    E = P[ok] + off[ok, None] * n[None]
-    c, n_l = fit_line_tls(E)
-    r = (E - c) @ n_l
-    keep = np.abs(r) <= max(3.0 * 1.4826 * np.median(np.abs(r)), 0.05)
-    if keep.sum() >= 6 and not keep.all():
-        c, n_l = fit_line_tls(E[keep])
-    if n_l @ n < 0:
-        n_l = -n_l
-    return n_l, c
+def _fit_lines_grouped(E, g, n_lines, w=None):
+    """Closed-form TLS line per group: centres (L, 2) and unit normals (L, 2)."""
+    w = np.ones(len(E)) if w is None else w
+    sw = np.bincount(g, w, n_lines)
+    sw = np.where(sw > 0, sw, 1.0)
+    cx = np.bincount(g, w * E[:, 0], n_lines) / sw
+    cy = np.bincount(g, w * E[:, 1], n_lines) / sw
+    dx, dy = E[:, 0] - cx[g], E[:, 1] - cy[g]
+    sxx = np.bincount(g, w * dx * dx, n_lines)
+    syy = np.bincount(g, w * dy * dy, n_lines)
+    sxy = np.bincount(g, w * dx * dy, n_lines)
+    phi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    return np.column_stack([cx, cy]), np.column_stack([-np.sin(phi), np.cos(phi)])
+
+
+def _refine_all(gray, a, b, members, n_px, c_px, ends):
+    """Refit all lines from sub-pixel edge crossings sampled along their member segments (one remap)."""
+    P, G = [], []
+    for li, mem in enumerate(members):
+        for p, q in zip(a[mem], b[mem]):
+            k = max(2, int(np.linalg.norm(q - p) / 4))
+            t = np.linspace(0.1, 0.9, k)
+            P.append(p[None] + t[:, None] * (q - p)[None])
+            G.append(np.full(k, li))
+    P, G = np.concatenate(P), np.concatenate(G)
+    nn = n_px[G]
+    P = P - ((P - c_px[G]) * nn).sum(axis=1, keepdims=True) * nn  # onto the current lines
+    off, ok = edge_offsets(gray, P, nn, 2.5)
+    E, g = P[ok] + off[ok, None] * nn[ok], G[ok]
+    L = len(members)
+    cnt = np.bincount(g, minlength=L)
+    c, n = _fit_lines_grouped(E, g, L)
+    r = np.abs(((E - c[g]) * n[g]).sum(axis=1))
+    med = np.array([np.median(r[g == i]) if cnt[i] else 0.0 for i in range(L)])
+    keep = r <= np.maximum(3.0 * 1.4826 * med[g], 0.05)
+    c2, n2 = _fit_lines_grouped(E[keep], g[keep], L)
+    cnt2 = np.bincount(g[keep], minlength=L)
+    use = cnt2 >= 6
+    n2 = np.where(((n2 * n_px).sum(axis=1) < 0)[:, None], -n2, n2)
+    n_out = np.where(use[:, None], n2, n_px)
+    c_out = np.where(use[:, None], c2, c_px)
+    t_dir = np.column_stack([-n_out[:, 1], n_out[:, 0]])
+    s = ((ends - c_out[:, None]) * t_dir[:, None]).sum(axis=2)  # (L, 2)
+    ends_out = c_out[:, None] + s[..., None] * t_dir[:, None]
+    return n_out, c_out, ends_out
 
 
 def _empty() -> LineSet:
