@@ -178,9 +178,22 @@ def trajectory_from_samples(t, x, y, Ts: float | None = None, name: str = "sampl
         raise ValueError(f"Ts: expected > 0 s, got {Ts!r}")
     tk = t[0] + np.arange(int(np.floor((t[-1] - t[0]) / Ts + 1e-9)) + 1) * Ts
     dp = cs(tk, 1)
-    k0 = int(np.argmax(np.hypot(dp[:, 0], dp[:, 1]) > 1e-9))
-    meta = {"q0": (float(P[0, 0]), float(P[0, 1]), float(np.arctan2(dp[k0, 1], dp[k0, 0])))}
-    return Trajectory.from_derivatives(tk - tk[0], cs(tk), dp, cs(tk, 2), cs(tk, 3), Ts=Ts, name=name, meta=meta)
+    traj = Trajectory.from_derivatives(tk - tk[0], cs(tk), dp, cs(tk, 2), cs(tk, 3), Ts=Ts, name=name)
+    # near standstill (e.g. a profile starting or ending at rest) the spline's direction is
+    # noise: hold the heading of the nearest sample that moves, with no rotation
+    slow = traj.v < 1e-3 * max(float(traj.v.max()), 1e-12)
+    phi, omega, alpha = traj.phi.copy(), traj.omega.copy(), traj.alpha.copy()
+    if slow.any() and not slow.all():
+        good = np.flatnonzero(~slow)
+        near = good[np.clip(np.searchsorted(good, np.flatnonzero(slow)), 0, good.size - 1)]
+        prev = good[np.clip(np.searchsorted(good, np.flatnonzero(slow)) - 1, 0, good.size - 1)]
+        idx = np.flatnonzero(slow)
+        pick = np.where(np.abs(near - idx) <= np.abs(prev - idx), near, prev)
+        phi[slow] = traj.phi[pick]
+        omega[slow] = 0.0
+        alpha[slow] = 0.0
+    meta = {"q0": (float(P[0, 0]), float(P[0, 1]), float(phi[0]))}
+    return Trajectory(traj.t, traj.x, traj.y, phi, traj.v, omega, traj.a, alpha, Ts, name, meta)
 
 
 def load_trajectory_csv(file, Ts: float | None = None) -> Trajectory:
