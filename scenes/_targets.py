@@ -30,10 +30,14 @@ __all__ = ["Part", "Target", "TARGET_TYPES", "target_from_fields", "plane_pose"]
 
 PLATE_OFFSET = -1e-3  # backing plates 1 mm behind the feature plane
 
+# names as in vision.TAG_FAMILIES: (dictionary, cells across the marker incl. its black border)
 TAG_FAMILIES = {
-    "apriltag36h11": (cv2.aruco.DICT_APRILTAG_36h11, 8),  # (dictionary, cells incl. black border)
-    "aruco4x4_50": (cv2.aruco.DICT_4X4_50, 6),
-    "aruco5x5_100": (cv2.aruco.DICT_5X5_100, 7),
+    "apriltag_36h11": (cv2.aruco.DICT_APRILTAG_36h11, 8),
+    "apriltag_25h9": (cv2.aruco.DICT_APRILTAG_25h9, 7),
+    "apriltag_16h5": (cv2.aruco.DICT_APRILTAG_16h5, 6),
+    "aruco_4x4_50": (cv2.aruco.DICT_4X4_50, 6),
+    "aruco_5x5_100": (cv2.aruco.DICT_5X5_100, 7),
+    "aruco_6x6_250": (cv2.aruco.DICT_6X6_250, 8),
 }
 
 
@@ -327,7 +331,7 @@ def target_from_fields(f: Fields, index: int, base: Path) -> Target:
                  None if plate is None else tuple(plate), f.color("plate_color", [1.0, 1.0, 1.0]),
                  f.str("id_prefix", "dot"))
     elif kind == "tag":
-        fam = f.str("family", "apriltag36h11", choices=tuple(TAG_FAMILIES))
+        fam = f.str("family", "apriltag_36h11", choices=tuple(TAG_FAMILIES))
         t = Tag(name, wTt, fam, f.int("id", lo=0), f.num("size", positive=True), f.num("quiet_cells", 1.5, lo=1.0))
     elif kind == "frame":
         t = Frame(name, wTt, f.num("width", positive=True), f.num("height", positive=True),

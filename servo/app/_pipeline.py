@@ -1,0 +1,591 @@
+r"""The per-frame servo step shared by ``teach`` and ``replay``: image in, command out.
+
+One function, :func:`servo_step`, turns a camera image into a measurement, the feature error,
+the interaction-matrix margin and the wheel command, with all state passed in and returned
+(:class:`StepState`). It uses the image, the reference and the configuration only — never the
+renderer or the simulated robot — so that replaying a teach run's frames with its
+``config.toml`` reproduces its commands exactly.
+
+Field-of-view policy (stated, and logged per step as ``status``):
+
+- features within ``border_px`` of the image border are down-weighted (weight falls linearly
+  to 0 at the border), so the law steers them back in before they are lost;
+- lost features keep their row; their image position is predicted from the others (the
+  homography fitted to the features still seen, :func:`vision.predict_uv`) and used to
+  re-associate them when they come back;
+- ``partial`` (some lost, at least ``min_features`` seen): servo on what is seen, slowed by the
+  fraction seen; ``lost`` (fewer): hold still for up to ``hold_steps`` steps waiting to
+  re-acquire, then ``stop`` — the robot never drives blind.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from vision import (
+    Camera,
+    detect_dots,
+    KeypointMatcher,
+    Measurement,
+    inv_T,
+    keypoint_reference,
+    measure_dots,
+    measure_keypoints,
+    measure_lines,
+    measure_regions,
+    measure_tags,
+    predict_uv,
+    solve_pnp,
+)
+
+__all__ = [
+    "FEATURE_KINDS", "SCHEMES", "FeatureModel", "Reference", "ServoConfig", "StepResult", "StepState",
+    "build_reference", "command_limits", "servo_step",
+]
+
+FEATURE_KINDS = ("dots", "tags", "lines", "regions", "keypoints")
+SCHEMES = ("ibvs", "pbvs", "hybrid")
+#: which schemes work with which features (PBVS and hybrid need 4+ coplanar points)
+SUPPORTED = {
+    "ibvs": FEATURE_KINDS,
+    "pbvs": ("dots", "tags", "keypoints"),
+    "hybrid": ("dots", "tags", "keypoints"),
+}
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """Everything the servo step needs besides the images (written to ``config.toml``).
+
+    Gains: ``gain`` is λ [1/s] or ``(l0, linf, slope)`` for the adaptive gain. ``stop_px`` is
+    the convergence threshold on the RMS feature error [px], held for ``settle_steps`` steps.
+    """
+
+    scheme: str = "ibvs"
+    features: str = "dots"
+    gain: float | tuple = (2.0, 0.6, 30.0)
+    L_from: str = "mean"
+    dt: float = 0.05
+    stop_px: float = 0.3
+    settle_steps: int = 3
+    max_steps: int = 600
+    min_features: int = 3
+    hold_steps: int = 10
+    border_px: float = 15.0
+    posture_gains: tuple = (0.6, 1.5, 1.0)  # PosturePBVS gamma, k, h
+    # robot (differential drive) and camera mount
+    wheel_radius: float = 0.05
+    wheel_base: float = 0.3
+    wheel_speed_max: float = 20.0
+    v_max: float = 0.5
+    omega_max: float = 1.5
+    rTc: tuple = tuple(map(tuple, np.eye(4)))
+
+    def __post_init__(self) -> None:
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"scheme: expected one of {', '.join(SCHEMES)}, got {self.scheme!r}")
+        if self.features not in FEATURE_KINDS:
+            raise ValueError(f"features: expected one of {', '.join(FEATURE_KINDS)}, got {self.features!r}")
+        if self.features not in SUPPORTED[self.scheme]:
+            raise ValueError(
+                f"features: scheme {self.scheme!r} works with {', '.join(SUPPORTED[self.scheme])}, got {self.features!r}"
+            )
+        if not self.dt > 0:
+            raise ValueError(f"dt: expected > 0 s, got {self.dt!r}")
+
+    @property
+    def rTc_array(self) -> np.ndarray:
+        return np.array(self.rTc, float)
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["gain"] = list(self.gain) if isinstance(self.gain, (tuple, list)) else self.gain
+        d["posture_gains"] = list(self.posture_gains)
+        d["rTc"] = [list(r) for r in self.rTc]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "config") -> "ServoConfig":
+        known = set(cls.__dataclass_fields__)
+        extra = sorted(set(d) - known)
+        if extra:
+            raise ValueError(f"{source}: [servo].{extra[0]}: unknown key")
+        d = dict(d)
+        if "gain" in d and isinstance(d["gain"], list):
+            d["gain"] = tuple(d["gain"])
+        if "posture_gains" in d:
+            d["posture_gains"] = tuple(d["posture_gains"])
+        if "rTc" in d:
+            d["rTc"] = tuple(map(tuple, np.asarray(d["rTc"], float)))
+        try:
+            return cls(**d)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: [servo]: {exc}") from None
+
+
+@dataclass(frozen=True)
+class FeatureModel:
+    """Known geometry of the reference features (optional; written to ``config.toml``).
+
+    ``points_t`` (K, 3): 3D position of each point feature in a common planar target frame
+    (z_t = 0), NaN rows where unknown — enables PnP (pose, depths) each frame. ``planes_cd``
+    (K, 4): plane (A, B, C, D) through each line or region in the desired camera frame.
+    ``Z_star`` (K,): depth of each point at the desired pose [m]. ``cdTt``: target pose in the
+    desired camera frame.
+    """
+
+    ids: tuple = ()
+    points_t: np.ndarray | None = None
+    planes_cd: np.ndarray | None = None
+    Z_star: np.ndarray | None = None
+    cdTt: np.ndarray | None = None
+    Z_default: float = 1.0
+
+    def to_dict(self) -> dict:
+        d = {"ids": list(self.ids), "Z_default": self.Z_default}
+        for k in ("points_t", "planes_cd", "Z_star", "cdTt"):
+            v = getattr(self, k)
+            if v is not None:
+                d[k] = np.nan_to_num(np.asarray(v, float), nan=1e300).tolist()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "FeatureModel":
+        def arr(k):
+            if k not in d:
+                return None
+            a = np.asarray(d[k], float)
+            a[a > 1e299] = np.nan
+            return a
+
+        return cls(tuple(d.get("ids", ())), arr("points_t"), arr("planes_cd"), arr("Z_star"), arr("cdTt"),
+                   float(d.get("Z_default", 1.0)))
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The desired features: the reference image's measurement and the model behind it."""
+
+    measurement: Measurement
+    model: FeatureModel
+    camera: Camera
+    matcher: KeypointMatcher | None = None
+
+    @property
+    def ids(self) -> tuple:
+        return self.measurement.ids
+
+
+@dataclass(frozen=True)
+class StepState:
+    """What one step hands to the next."""
+
+    k: int = 0
+    previous: Measurement | None = None
+    lost_steps: int = 0
+    settled: int = 0
+    q_dot0: np.ndarray | None = None
+    cTt: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The outcome of one frame."""
+
+    k: int
+    t: float
+    status: str  # "ok", "partial", "lost", "stop"
+    measurement: Measurement
+    predicted_uv_px: np.ndarray
+    v: float
+    omega: float
+    twist: np.ndarray  # camera twist (6,) of the command, camera frame
+    feature_error_px: float
+    error_norm: float
+    margin: float
+    n_features: int
+    converged: bool
+    cTt: np.ndarray | None = None
+    mode: str = ""
+    saturation: float = 1.0
+
+
+# --------------------------------------------------------------------------- helpers
+def command_limits(cfg: ServoConfig):
+    """(limits, W): |W @ (v, omega)| <= limits for wheels, v_max and omega_max."""
+    r, b = cfg.wheel_radius, cfg.wheel_base
+    W = np.array([[1 / r, b / (2 * r)], [1 / r, -b / (2 * r)], [1.0, 0.0], [0.0, 1.0]])
+    lim = np.array([cfg.wheel_speed_max, cfg.wheel_speed_max, cfg.v_max, cfg.omega_max])
+    return lim, W
+
+
+def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measurement | None, t: float):
+    rm = ref.measurement
+    if kind == "dots":
+        if previous is not None and previous.n_valid == len(rm):
+            return measure_dots(image, camera, rm, predicted_uv_px=predict_uv(rm, previous), t=t)
+        # (re-)acquisition: where is the dot pattern? fit a similarity to the detections
+        dots = detect_dots(image)
+        pred = _pattern_prediction(rm.uv_px[rm.valid], dots.uv_px, gate_px=6.0)
+        if pred is None:
+            pred = predict_uv(rm, previous)
+        else:
+            full = np.full((len(rm), 2), np.nan)
+            full[rm.valid] = pred
+            pred = full
+        return measure_dots(image, camera, rm, predicted_uv_px=pred, t=t)
+    if kind == "tags":
+        return measure_tags(image, camera, rm, t=t)
+    if kind == "lines":
+        return measure_lines(image, camera, rm, t=t)
+    if kind == "regions":
+        return measure_regions(image, camera, rm, predicted_uv_px=predict_uv(rm, previous), t=t)
+    return measure_keypoints(image, camera, ref.matcher, t=t)
+
+
+def _pattern_prediction(ref_uv: np.ndarray, det_uv: np.ndarray, gate_px: float, max_rotation: float = math.pi / 4):
+    """Where the reference point pattern lies among the detections: the similarity transform
+    (from every pair of reference points to every pair of detections) that brings the most
+    reference points within ``gate_px`` of a detection, refined as a least-squares affine map on
+    those inliers. Returns the predicted positions (K, 2), or None."""
+    K, N = len(ref_uv), len(det_uv)
+    if K < 2 or N < 2 or N > 40:
+        return None
+    a0, a1 = 0, int(np.argmax(np.linalg.norm(ref_uv - ref_uv[0], axis=1)))
+    ra, rb = ref_uv[a0], ref_uv[a1]
+    dr = complex(*(rb - ra))
+    if abs(dr) < 1e-9:
+        return None
+    best, best_n, best_err = None, 0, np.inf
+    refc = ref_uv[:, 0] + 1j * ref_uv[:, 1]
+    detc = det_uv[:, 0] + 1j * det_uv[:, 1]
+    for i in range(N):
+        for j in range(N):
+            if i == j:
+                continue
+            z = (detc[j] - detc[i]) / dr  # rotation + scale
+            # symmetric patterns (a square of dots) are ambiguous under rotation: a wheeled
+            # robot's camera does not roll, so only small image rotations are considered
+            if not 0.25 < abs(z) < 4.0 or abs(np.angle(z)) > max_rotation:
+                continue
+            proj = detc[i] + z * (refc - complex(*ra))
+            d = np.abs(proj[:, None] - detc[None, :]).min(axis=1)
+            inl = d < gate_px * max(1.0, abs(z))
+            n, err = int(inl.sum()), float(d[inl].sum())
+            if n > best_n or (n == best_n and err < best_err):
+                best, best_n, best_err = proj, n, err
+    if best is None or best_n < min(K, 3):
+        return None
+    pred = np.column_stack([best.real, best.imag])
+    # refine with an affine fit on the inliers (captures mild perspective)
+    d = np.linalg.norm(pred[:, None, :] - det_uv[None, :, :], axis=2)
+    nn = d.argmin(axis=1)
+    inl = d[np.arange(K), nn] < gate_px * 2
+    if inl.sum() >= 3:
+        A = np.column_stack([ref_uv[inl], np.ones(inl.sum())])
+        M, *_ = np.linalg.lstsq(A, det_uv[nn[inl]], rcond=None)
+        pred = np.column_stack([ref_uv, np.ones(K)]) @ M
+    return pred
+
+
+def _border_weights(uv: np.ndarray, camera: Camera, border_px: float) -> np.ndarray:
+    if border_px <= 0:
+        return np.ones(len(uv))
+    d = np.minimum.reduce([uv[:, 0] + 0.5, camera.width - 0.5 - uv[:, 0], uv[:, 1] + 0.5, camera.height - 0.5 - uv[:, 1]])
+    return np.clip(np.nan_to_num(d, nan=0.0) / border_px, 0.0, 1.0)
+
+
+def _pnp(model: FeatureModel, meas: Measurement, camera: Camera, previous_cTt=None):
+    """cTt from the valid points with known 3D geometry (None if fewer than 4)."""
+    if model.points_t is None:
+        return None
+    ok = meas.valid & np.isfinite(model.points_t).all(axis=1)
+    if ok.sum() < 4:
+        return None
+    P = model.points_t[ok]
+    planar = bool(np.all(np.abs(P[:, 2]) < 1e-6))
+    try:
+        res = solve_pnp(P, meas.uv_px[ok], camera, "ippe" if planar else "sqpnp")
+    except (ValueError, RuntimeError, cv2.error):
+        return None
+    sols = res.solutions
+    if len(sols) > 1 and previous_cTt is not None and res.ambiguity > 0.5:
+        # ambiguous planar pose: keep the solution closest to the previous one
+        sols = sorted(sols, key=lambda s: np.linalg.norm(s.cTt[:3, 2] - previous_cTt[:3, 2]))
+    cTt = sols[0].cTt
+    return cTt if cTt[2, 3] > 0 else None
+
+
+def _points_fs(xy, Z, valid, weights):
+    from servo import FeatureSet
+
+    return FeatureSet.from_points(np.nan_to_num(xy), Z, valid=tuple(bool(v) for v in valid),
+                                  weights=tuple(float(w) for w in weights))
+
+
+def _depths(model: FeatureModel, cTt, K: int) -> np.ndarray:
+    if cTt is not None and model.points_t is not None:
+        P = np.nan_to_num(model.points_t) @ cTt[:3, :3].T + cTt[:3, 3]
+        Z = P[:, 2]
+        if model.Z_star is not None:
+            Z = np.where(np.isfinite(model.points_t).all(axis=1), Z, model.Z_star)
+        return np.where(Z > 1e-3, Z, model.Z_default)
+    if model.Z_star is not None:
+        return np.where(np.isfinite(model.Z_star), model.Z_star, model.Z_default)
+    return np.full(K, model.Z_default)
+
+
+def _region_fs(meas: Measurement, camera: Camera, planes, valid, a_star, Z_star, components):
+    from servo import FeatureSet, MomentFeature
+    from servo._features import _region_moment_interaction
+
+    feats = []
+    regions = meas.extra.get("regions")
+    for k in range(len(meas)):
+        reg = regions[k] if regions is not None else None
+        A, B, C = _inverse_depth_plane(planes[k])
+        if reg is None or not valid[k]:
+            m = np.zeros((4, 4))
+            m[0, 0] = 1.0
+        else:
+            m = np.asarray(reg.m, float)
+        feats.append(MomentFeature(m, _region_moment_interaction(m, A, B, C), components, float(a_star[k]), float(Z_star[k])))
+    return FeatureSet(tuple(feats), tuple(bool(v) for v in valid))
+
+
+def _inverse_depth_plane(plane) -> tuple[float, float, float]:
+    """(A, B, C) with 1/Z = A x + B y + C for the plane a X + b Y + c Z + d = 0."""
+    a, b, c, d = (float(v) for v in plane)
+    return -a / d, -b / d, -c / d
+
+
+# --------------------------------------------------------------------------- reference
+def subset_measurement(meas: Measurement, keep) -> Measurement:
+    """The rows ``keep`` of a reference measurement (its per-row extras sliced too)."""
+    keep = np.asarray(keep, int)
+    extra = {}
+    for k, v in meas.extra.items():
+        if isinstance(v, np.ndarray) and v.shape[:1] == (len(meas),):
+            extra[k] = v[keep]
+        elif isinstance(v, tuple) and len(v) == len(meas):
+            extra[k] = tuple(v[i] for i in keep)
+        else:
+            extra[k] = v
+    return Measurement(meas.kind, tuple(meas.ids[i] for i in keep), meas.values[keep], meas.uv_px[keep],
+                       meas.valid[keep], np.arange(len(keep)), meas.t, meas.association, extra)
+
+
+def build_reference(image, camera: Camera, cfg: ServoConfig, model: FeatureModel | None = None,
+                    object_points=None, planes_cd=None, min_features: int | None = None) -> Reference:
+    """Measure the reference image and attach the feature model.
+
+    ``object_points``: mapping id -> 3D point in a common target frame (for PnP); ``planes_cd``:
+    mapping id -> plane in the desired camera frame, or one plane (4,) for all. Raises
+    ``ValueError`` naming what was not found when the reference shows too little.
+    """
+    kind = cfg.features
+    matcher = None
+    if kind == "dots":
+        meas = measure_dots(image, camera)
+    elif kind == "tags":
+        meas = measure_tags(image, camera)
+    elif kind == "lines":
+        meas = measure_lines(image, camera)
+    elif kind == "regions":
+        meas = measure_regions(image, camera)
+    else:
+        matcher = KeypointMatcher(image, n_features=600)
+        meas = keypoint_reference(camera, matcher)
+    need = max(min_features or cfg.min_features, 1)
+    if kind == "keypoints":
+        need = max(need, 20)
+    if meas.n_valid < need:
+        raise ValueError(f"reference image: found {meas.n_valid} {kind} (need at least {need}); "
+                         f"does it show the target?")
+    K = len(meas)
+    if model is None:
+        points_t = None
+        if object_points is not None:
+            points_t = np.array([object_points.get(i, (np.nan,) * 3) for i in meas.ids], float)
+            if not np.isfinite(points_t).all(axis=1).any():
+                points_t = None
+        pl = None
+        if planes_cd is not None:
+            if isinstance(planes_cd, dict):
+                pl = np.array([planes_cd.get(i, (np.nan,) * 4) for i in meas.ids], float)
+            else:
+                pl = np.tile(np.asarray(planes_cd, float).reshape(1, 4), (K, 1))
+        model = FeatureModel(meas.ids, points_t, pl)
+        cdTt = _pnp(model, meas, camera)
+        Z_star = _depths(model, cdTt, K) if cdTt is not None else None
+        if Z_star is None and pl is not None and kind in ("dots", "tags", "keypoints"):
+            Z_star = _plane_depths(meas, pl)
+        model = replace(model, cdTt=cdTt, Z_star=Z_star)
+    elif model.ids and tuple(model.ids) != meas.ids:
+        pos = {fid: i for i, fid in enumerate(meas.ids)}
+        missing = [fid for fid in model.ids if fid not in pos or not meas.valid[pos[fid]]]
+        if missing:
+            raise ValueError(f"reference image: {len(missing)} of the configuration's {len(model.ids)} {kind} not found "
+                             f"(e.g. {missing[0]!r}); was the config written for this reference?")
+        meas = subset_measurement(meas, [pos[fid] for fid in model.ids])
+    if kind in ("lines", "regions") and model.planes_cd is None:
+        # no geometry: assume a fronto-parallel plane at Z_default
+        model = replace(model, planes_cd=np.tile([0.0, 0.0, 1.0, -model.Z_default], (K, 1)))
+    if cfg.scheme in ("pbvs",) and model.cdTt is None and kind != "keypoints":
+        raise ValueError(f"reference image: PBVS needs the 3D geometry of the {kind} (4+ known points) "
+                         "to estimate the pose; none could be estimated")
+    return Reference(meas, model, camera, matcher)
+
+
+def _plane_depths(meas: Measurement, planes) -> np.ndarray:
+    out = np.empty(len(meas))
+    for k in range(len(meas)):
+        A, B, C = _inverse_depth_plane(planes[k])
+        x, y = meas.values[k] if meas.valid[k] else (0.0, 0.0)
+        inv = A * x + B * y + C
+        out[k] = 1.0 / inv if inv > 0 else np.nan
+    return out
+
+
+# --------------------------------------------------------------------------- the step
+def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: StepState,
+               camera: Camera | None = None) -> tuple[StepResult, StepState]:
+    """One control step from one image. Pure in (image, t, reference, cfg, state)."""
+    from servo import IBVS, AdaptiveGain, Hybrid25D, Hybrid25DFeature, PoseFeature, PosturePBVS, FeatureSet
+    from servo import ServoError, saturate, unicycle_jacobian
+
+    camera = camera or reference.camera
+    meas = _measure(cfg.features, image, camera, reference, state.previous, t)
+    ref = reference.measurement
+    model = reference.model
+    K = len(meas)
+    pred = predict_uv(ref, meas if meas.n_valid else state.previous)
+    n_valid = meas.n_valid
+    rTc = cfg.rTc_array
+    cJq = unicycle_jacobian(rTc)
+    err_px = meas.error_px(ref)
+    min_needed = min(cfg.min_features, K)
+    if cfg.features == "keypoints":
+        min_needed = max(min_needed, 8)
+    elif cfg.scheme in ("pbvs", "hybrid"):
+        min_needed = max(min_needed, 4)
+
+    def finish(status, q_dot, step=None, margin=math.nan, norm=math.nan, cTt=None, converged=False, mode="", scale=1.0,
+               new_state=None):
+        v, w = float(q_dot[0]), float(q_dot[1])
+        res = StepResult(state.k, t, status, meas, pred, v, w, cJq @ np.array([v, w]), err_px, norm, margin,
+                         n_valid, converged, cTt, mode, scale)
+        return res, new_state
+
+    if n_valid < min_needed:
+        lost = state.lost_steps + 1
+        status = "lost" if lost <= cfg.hold_steps else "stop"
+        return finish(status, np.zeros(2), new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
+
+    valid = meas.valid & ref.valid
+    weights = _border_weights(np.where(valid[:, None], meas.uv_px, np.nan), camera, cfg.border_px)
+    cTt = _pnp(model, meas, camera, state.cTt) if cfg.features != "lines" and cfg.features != "regions" else None
+    gain = AdaptiveGain(*cfg.gain) if isinstance(cfg.gain, (tuple, list)) else cfg.gain
+    stop_err = 0.0  # convergence is decided on pixels below
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the margin is logged; the law's warning would flood
+            if cfg.scheme == "ibvs":
+                law = IBVS(gain=gain, L_from=cfg.L_from, stop_error=stop_err + 1e-300, warn_margin=False)
+                if cfg.features in ("dots", "tags", "keypoints"):
+                    Z = _depths(model, cTt, K)
+                    Zs = _depths(model, None, K) if model.Z_star is not None else np.full(K, model.Z_default)
+                    s = _points_fs(meas.values, Z, valid, weights)
+                    s_star = _points_fs(ref.values, Zs, ref.valid, np.ones(K))
+                elif cfg.features == "lines":
+                    s = FeatureSet.from_lines(np.nan_to_num(meas.values), model.planes_cd, valid=tuple(map(bool, valid)),
+                                              weights=tuple(map(float, weights)))
+                    s_star = FeatureSet.from_lines(ref.values, model.planes_cd, valid=tuple(map(bool, ref.valid)))
+                    law = replace(law, L_from="desired")
+                else:
+                    Zs = np.array([1.0 / max(_inverse_depth_plane(p)[2], 1e-6) for p in model.planes_cd])
+                    a_star = np.where(ref.valid, ref.values[:, 0], 1.0)
+                    comps = ("xn", "yn", "an")
+                    s = _region_fs(meas, camera, model.planes_cd, valid, a_star, Zs, comps)
+                    s_star = _region_fs(ref, camera, model.planes_cd, ref.valid, a_star, Zs, comps)
+                    law = replace(law, L_from="desired")
+                step = law(s, s_star, cJq)
+            elif cfg.scheme == "pbvs":
+                if cTt is None or model.cdTt is None:
+                    lost = state.lost_steps + 1
+                    return finish("lost" if lost <= cfg.hold_steps else "stop", np.zeros(2),
+                                  new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
+                cdTc = model.cdTt @ inv_T(cTt)
+                g, k_, h = cfg.posture_gains
+                law = PosturePBVS(rTc=rTc, gamma=g, k=k_, h=h, stop_error=1e-300)
+                step = law(FeatureSet((PoseFeature.from_cdTc(cdTc),)), None, cJq)
+            else:  # hybrid 2.5D: rotation and depth ratio from the pose/homography, one image point
+                cdR, ratio, j = _hybrid_geometry(model, meas, ref, camera, cTt, valid)
+                if cdR is None:
+                    lost = state.lost_steps + 1
+                    return finish("lost" if lost <= cfg.hold_steps else "stop", np.zeros(2),
+                                  new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
+                Zs = _depths(model, None, K)
+                Zj = float(Zs[j] * ratio)
+                s = FeatureSet((Hybrid25DFeature.from_homography(*meas.values[j], cdR, ratio, Zj),))
+                s_star = FeatureSet((Hybrid25DFeature.desired(*ref.values[j], float(Zs[j])),))
+                law = Hybrid25D(gain=gain, L_from="current", stop_error=1e-300, warn_margin=False)
+                step = law(s, s_star, cJq)
+    except ServoError:
+        lost = state.lost_steps + 1
+        return finish("lost" if lost <= cfg.hold_steps else "stop", np.zeros(2),
+                      new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
+    q = np.asarray(step.q_dot, float)
+    frac = float(valid.sum()) / max(int(ref.valid.sum()), 1)
+    status = "ok" if frac >= 1.0 else "partial"
+    if status == "partial":
+        q = q * frac  # slow down while features are missing
+    lim, W = command_limits(cfg)
+    q, scale = saturate(q, lim, W)
+    settled = state.settled + 1 if (status == "ok" and err_px < cfg.stop_px) else 0
+    converged = settled >= cfg.settle_steps
+    new_state = StepState(state.k + 1, meas, 0, settled, state.q_dot0 if state.q_dot0 is not None else q, cTt)
+    return finish(status, q, step, float(step.margin), float(step.error_norm), cTt, converged, step.mode, scale, new_state)
+
+
+def _hybrid_geometry(model: FeatureModel, meas: Measurement, ref: Measurement, camera: Camera, cTt, valid):
+    """(cdRc, Z/Z*, index of the servoed point) from the homography between reference and current points.
+
+    The point is the valid one nearest to the centroid of the reference points. The rotation
+    and the depth ratio come from the plane homography (normal from the model when known).
+    """
+    from vision import decompose_homography, estimate_homography
+
+    ok = valid.copy()
+    if ok.sum() < 4:
+        return None, None, None
+    G, inl = estimate_homography(ref.uv_px[ok], meas.uv_px[ok], 2.0)
+    if G is None:
+        return None, None, None
+    c = np.nanmean(ref.values[ok], axis=0)
+    idx = np.flatnonzero(ok)
+    j = int(idx[np.argmin(np.linalg.norm(ref.values[idx] - c, axis=1))])
+    hint = None
+    if model.cdTt is not None:
+        hint = model.cdTt[:3, 2]
+    sols = decompose_homography(G, camera, ref.uv_px[ok], hint)
+    if not sols:
+        return None, None, None
+    cRcd = sols[0].R
+    # Z/Z* of point j: Hn p* = (Z/Z*) p with Hn = K^-1 G K normalized to unit middle singular value
+    Kc = camera.K
+    Hn = np.linalg.inv(Kc) @ G @ Kc
+    Hn /= np.linalg.svd(Hn, compute_uv=False)[1]
+    ps = np.array([*ref.values[j], 1.0])
+    hp = Hn @ ps
+    if hp[2] < 0:
+        hp = -hp
+    ratio = float(hp[2])
+    if not ratio > 0:
+        return None, None, None
+    return cRcd.T, ratio, j

@@ -1,0 +1,86 @@
+"""``vservo teach``: teach by showing in a rendered scene — approach, hand off, servo."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json, parse_pose
+
+HELP = "teach by showing: approach with MPC, then servo on image features, in a rendered scene"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--scene", default="default", help="built-in scene or scene TOML (default: default)")
+    p.add_argument("--reference", help="reference image taken at the goal (default: rendered at the scene's goal)")
+    p.add_argument("--start", help="start pose x,y,phi_deg (default: the scene's start)")
+    p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
+    p.add_argument("--features", choices=["dots", "tags", "lines", "regions", "keypoints"],
+                   help="features to servo on (default: the scene's first kind: dots, tags, lines, regions, keypoints)")
+    p.add_argument("--out", required=True, help="run folder to write")
+    p.add_argument("--save-frames", action="store_true", help="save servo-phase frames as lossless PNGs in frames/")
+    p.add_argument("--no-video", action="store_true", help="do not write video.mp4")
+    p.add_argument("--standoff", type=float, default=0.3, help="pre-goal distance behind the goal [m] (default 0.3)")
+    p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
+    p.add_argument("--odometry-noise", type=float, default=0.01, help="relative std of odometry increments (default 0.01)")
+    p.add_argument("--max-steps", type=int, default=600, help="servo-phase step limit (default 600)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (odometry noise); recorded in the outputs")
+    add_json_flag(p)
+
+
+def options_from_args(args, out: Path):
+    import cv2
+
+    from scenes import load_scene
+
+    from ._teach import TeachOptions
+
+    scene = load_scene(args.scene)
+    start = parse_pose(args.start, "--start") if args.start else None
+    if start is not None:
+        scene.check_pose(start, "--start")
+    ref = None
+    if args.reference:
+        img = cv2.imread(str(args.reference), cv2.IMREAD_COLOR)
+        if img is None:
+            raise UserError(f"--reference: cannot read an image from {args.reference!r}")
+        ref = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    for name, val, lo in (("--dt", args.dt, 1e-3), ("--standoff", args.standoff, 0.0)):
+        if not val >= lo:
+            raise UserError(f"{name}: expected a number >= {lo}, got {val}")
+    if not 0 <= args.odometry_noise < 1:
+        raise UserError(f"--odometry-noise: expected a value in [0, 1), got {args.odometry_noise}")
+    if args.max_steps < 1:
+        raise UserError(f"--max-steps: expected >= 1, got {args.max_steps}")
+    return TeachOptions(scene=scene, out=out, start=start, reference_image=ref, reference_path=args.reference,
+                        scheme=args.scheme, features=args.features, standoff=args.standoff, dt=args.dt,
+                        odometry_noise=args.odometry_noise, seed=args.seed, save_frames=args.save_frames,
+                        video=not args.no_video, max_servo_steps=args.max_steps, progress=not args.json)
+
+
+def report(summary: dict, as_json: bool) -> int:
+    if as_json:
+        emit_json(summary)
+    else:
+        state = "converged" if summary["converged"] else f"did not converge ({summary.get('reason', '')})"
+        print(f"teach: {state} after {summary['steps']} steps ({summary.get('time_s', 0):.1f} s simulated); "
+              f"final error {summary['final_feature_error_px']:.3f} px, "
+              f"{summary['final_position_error_m'] * 100:.2f} cm, {summary['final_heading_error_deg']:.2f} deg",
+              file=sys.stderr)
+        print(f"outputs in {Path(summary['outputs']['summary']).parent}/", file=sys.stderr)
+    if summary.get("interrupted"):
+        return 130
+    return EXIT_OK if summary["converged"] else EXIT_FAILED
+
+
+def run(args) -> int:
+    from ._teach import TeachError, run_teach
+
+    opt = options_from_args(args, Path(args.out))
+    try:
+        summary = run_teach(opt)
+    except TeachError:
+        import json
+
+        summary = json.loads((Path(args.out) / "summary.json").read_text())
+    return report(summary, args.json)
