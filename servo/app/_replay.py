@@ -228,23 +228,22 @@ class BagSource(FrameSource):
             raise InputError(f"{path}: cannot read as a ROS bag ({_one_line(exc)})") from None
         except Exception as exc:  # rosbags raises assorted errors on damaged files
             raise InputError(f"{path}: cannot read as a ROS bag ({type(exc).__name__}: {_one_line(exc)})") from None
-        conns = self.reader.connections
+        conns = list(self.reader.connections)  # (AnyReader.close() clears its list)
+        all_topics = ", ".join(sorted({c.topic for c in conns})) or "none"
         images = {}
         for c in conns:
             if c.msgtype in IMAGE_TYPES:
                 images.setdefault(c.topic, []).append(c)
         if topic is not None:
             if topic not in images:
-                known = sorted({c.topic for c in conns})
                 self.close()
                 have = ", ".join(sorted(images)) or "none"
                 raise InputError(f"--topic: {topic!r} is not an image topic of {path} (image topics: {have}; "
-                                 f"all topics: {', '.join(known) or 'none'})")
+                                 f"all topics: {all_topics})")
         else:
             if not images:
                 self.close()
-                raise InputError(f"{path}: bag has no sensor_msgs/Image or CompressedImage topic "
-                                 f"(topics: {', '.join(sorted({c.topic for c in conns})) or 'none'})")
+                raise InputError(f"{path}: bag has no sensor_msgs/Image or CompressedImage topic (topics: {all_topics})")
             # raw images first, then the topic with the most messages
             topic = sorted(images, key=lambda tp: (images[tp][0].msgtype != IMAGE_TYPES[0],
                                                    -sum(c.msgcount for c in images[tp]), tp))[0]
@@ -486,7 +485,7 @@ class _Setup:
     cfg: ServoConfig
     camera: Camera
     camera_from: str
-    first: Frame
+    first: list  # the frames read while probing the size (the last one decodable)
     frames: Iterator[Frame]
     doc: dict = field(default_factory=dict)
 
@@ -522,18 +521,11 @@ def _setup(opt: ReplayOptions) -> _Setup:
         else:
             note = f" ({source.info['camera_info_note']})" if source.info.get("camera_info_note") else ""
             raise InputError(f"--camera: required: {opt.input} holds no camera calibration{note}")
-        ref_rgb = _read_rgb(opt.reference, "--reference")
-        if ref_rgb.shape[:2] != (camera.height, camera.width):
-            raise InputError(f"--reference: {opt.reference} is {ref_rgb.shape[1]}x{ref_rgb.shape[0]} but the "
-                             f"calibration ({camera_from}) is {camera.width}x{camera.height}")
-        try:
-            reference = build_reference(ref_rgb, camera, cfg, model)
-        except ValueError as exc:
-            hint = "" if opt.config is not None else " (choose the kind with --features)"
-            raise InputError(f"--reference: {opt.reference}: {_one_line(exc)}{hint}") from None
         frames = iter(source)
-        first = None
-        for fr in frames:
+        first, skipped = None, []
+        for fr in frames:  # the first decodable frame fixes the size (the frames before are unreadable)
+            if first is not None:
+                skipped.append(first)
             first = fr
             if fr.image is not None:
                 break
@@ -545,10 +537,19 @@ def _setup(opt: ReplayOptions) -> _Setup:
         if (w, h) != camera.size:
             raise InputError(f"--camera: the calibration ({camera_from}) is {camera.width}x{camera.height} but the "
                              f"frames of {opt.input} are {w}x{h}")
+        ref_rgb = _read_rgb(opt.reference, "--reference")
+        if ref_rgb.shape[:2] != (camera.height, camera.width):
+            raise InputError(f"--reference: {opt.reference} is {ref_rgb.shape[1]}x{ref_rgb.shape[0]} but the "
+                             f"calibration ({camera_from}) is {camera.width}x{camera.height}")
+        try:
+            reference = build_reference(ref_rgb, camera, cfg, model)
+        except ValueError as exc:
+            hint = "" if opt.config is not None else " (choose the kind with --features)"
+            raise InputError(f"--reference: {opt.reference}: {_one_line(exc)}{hint}") from None
     except BaseException:
         source.close()
         raise
-    return _Setup(source, reference, cfg, camera, camera_from, first, frames, doc)
+    return _Setup(source, reference, cfg, camera, camera_from, skipped + [first], frames, doc)
 
 
 def replay_frames(frames, reference: Reference, cfg: ServoConfig, camera: Camera | None = None):
@@ -639,7 +640,7 @@ def run_replay(opt: ReplayOptions) -> dict:
     t_loop = time.perf_counter()
 
     def frames():
-        yield s.first
+        yield from s.first
         yield from s.frames
 
     try:

@@ -1,0 +1,92 @@
+"""Shared fixtures of the replay tests: the shipped sample, its frames, one teach run (rendered)."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = ROOT / "data" / "sample"
+
+
+def vservo(*args) -> tuple[int, str, str]:
+    """Run ``vservo ARGS`` in-process: (exit code, stdout, stderr)."""
+    from servo.app.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in args])
+    return rc, out.getvalue(), err.getvalue()
+
+
+def read_rows(path) -> list[dict]:
+    """log.csv as a list of rows of strings (exact: the floats as written)."""
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def summary(out_dir) -> dict:
+    return json.loads((Path(out_dir) / "summary.json").read_text())
+
+
+def write_pngs(folder: Path, frames_rgb, names=None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for j, rgb in enumerate(frames_rgb):
+        name = names[j] if names else f"frame_{j:06d}.png"
+        cv2.imwrite(str(folder / name), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    return folder
+
+
+@pytest.fixture(scope="session")
+def sample() -> Path:
+    return SAMPLE
+
+
+@pytest.fixture(scope="session")
+def sample_frames() -> list[np.ndarray]:
+    """The first 12 frames of the sample video, decoded (RGB)."""
+    cap = cv2.VideoCapture(str(SAMPLE / "servo.mp4"))
+    frames = []
+    while len(frames) < 12:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    cap.release()
+    assert len(frames) == 12
+    return frames
+
+
+@pytest.fixture(scope="session")
+def frames_dir(tmp_path_factory, sample_frames) -> Path:
+    """The 12 decoded sample frames as lossless PNGs."""
+    return write_pngs(tmp_path_factory.mktemp("frames") / "frames", sample_frames)
+
+
+@pytest.fixture(scope="session")
+def folder_replay(tmp_path_factory, frames_dir, sample) -> Path:
+    """Replay of ``frames_dir`` with the sample's calibration and config (the lossless baseline)."""
+    out = tmp_path_factory.mktemp("folder_replay")
+    rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--camera",
+                        sample / "camera.yaml", "--config", sample / "config.toml", "--out", out, "--no-video",
+                        "--no-plots", "--json")
+    assert rc == 0, err
+    return out
+
+
+@pytest.fixture(scope="session")
+def teach_run(tmp_path_factory, gl) -> Path:
+    """One short rendered teach run with its servo-phase frames saved (shared by the render tests)."""
+    out = tmp_path_factory.mktemp("teach") / "run"
+    rc, _, err = vservo("teach", "--scene", "default", "--out", out, "--save-frames", "--no-video",
+                        "--max-steps", "30", "--json")
+    assert rc in (0, 1), err  # 1: not converged within 30 steps, expected
+    assert len(list((out / "frames").glob("frame_*.png"))) == 30
+    return out
