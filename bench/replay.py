@@ -1,0 +1,183 @@
+"""Replay throughput: frames per second on 640x480 frames of the default scene, for dots and tags,
+with and without the annotated video.
+
+Frames are rendered once (EGL) along the final approach (robot 0.35 m to 0.02 m before the goal,
+with a little heading wobble), then replayed:
+
+- ``memory``: frames already decoded (RGB arrays): the replay loop (``servo_step`` + log row),
+  optionally with the annotated video (``annotate`` + mp4v encoding);
+- ``mp4``: end to end with ``run_replay`` from an mp4v file (decoding, log, summary; no plots).
+
+Also per-frame medians of the stages: ``servo_step``, the feature measurement alone
+(``_measure``), ``annotate``, the mp4v write, and the mp4 decode.
+
+Usage: ``.venv/bin/python bench/replay.py [--frames N] [--repeat R] [--json FILE]``.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import _common  # noqa: F401  (puts the repo on sys.path)
+from _common import parser, report
+
+import cv2
+import numpy as np
+
+
+def render_frames(n: int):
+    from scenes import load_scene, render
+
+    scene = load_scene("default")
+    gx, gy, gphi = scene.goal
+    frames = []
+    for j in range(n):
+        s = j / max(n - 1, 1)
+        d = 0.35 - 0.33 * s
+        phi = gphi + math.radians(3.0) * math.sin(2 * math.pi * s)
+        q = (gx - d * math.cos(gphi), gy - d * math.sin(gphi) + 0.02 * math.sin(math.pi * s), phi)
+        frames.append(render(scene, scene.rig.wTc(q), scene.camera, depth=False).rgb)
+    ref = render(scene, scene.rig.wTc(scene.goal), scene.camera, depth=False).rgb
+    return scene, ref, frames
+
+
+def case_setup(scene, ref_rgb, features):
+    from servo.app._teach import reference_from_scene, servo_config_for
+
+    cfg = servo_config_for(scene, "ibvs", features, 0.05)
+    reference, _, _ = reference_from_scene(ref_rgb, scene.camera, scene, cfg)
+    return cfg, reference
+
+
+def loop(frames, reference, cfg, camera, video_path=None, log_path=None):
+    """The replay loop on decoded frames; returns (wall time [s], statuses)."""
+    from servo.app._replay import LOG_COLUMNS, Frame, _annotated, _row, replay_frames
+    from servo.app._runfolder import CsvLog, VideoOut
+
+    fr = [Frame(i, f"{i}", i * cfg.dt, img) for i, img in enumerate(frames)]
+    logf = CsvLog(log_path, LOG_COLUMNS)
+    video = VideoOut(video_path, 20.0) if video_path else None
+    K = len(reference.measurement)
+    statuses = []
+    t0 = time.perf_counter()
+    for f, status, res, detail in replay_frames(fr, reference, cfg, camera):
+        logf.write(_row(f, status, res, detail, K))
+        if video is not None:
+            video.write(_annotated(f, status, res, detail, reference, cfg, camera))
+        statuses.append(status)
+    if video is not None:
+        video.close()
+    logf.close()
+    return time.perf_counter() - t0, statuses
+
+
+def stage_times(frames, reference, cfg, camera, tmp: Path):
+    """Per-frame medians [ms] of the stages."""
+    from servo.app._draw import annotate
+    from servo.app._pipeline import StepState, _measure, servo_step
+
+    step, meas, ann, enc = [], [], [], []
+    state = StepState()
+    results = []
+    for img in frames:
+        t0 = time.perf_counter()
+        res, new = servo_step(img, 0.0, reference, cfg, state, camera)
+        step.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        _measure(cfg.features, img, camera, reference, state.previous, 0.0)
+        meas.append(time.perf_counter() - t0)
+        state = new
+        results.append(res)
+    vw = cv2.VideoWriter(str(tmp / "stage.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 20.0, (camera.width, camera.height))
+    for img, res in zip(frames, results):
+        bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+        t0 = time.perf_counter()
+        out = annotate(bgr, measurement=res.measurement, reference=reference.measurement,
+                       predicted_uv_px=res.predicted_uv_px, status=res.status, lines=["a", "b", "c", "d"])
+        ann.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        vw.write(out)
+        enc.append(time.perf_counter() - t0)
+    vw.release()
+    med = lambda xs: 1e3 * statistics.median(xs)  # noqa: E731
+    return {"step_ms": med(step), "measure_ms": med(meas), "annotate_ms": med(ann), "video_write_ms": med(enc)}
+
+
+def decode_ms(path: Path) -> float:
+    cap = cv2.VideoCapture(str(path))
+    ts = []
+    while True:
+        t0 = time.perf_counter()
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        ts.append(time.perf_counter() - t0)
+    cap.release()
+    return 1e3 * statistics.median(ts)
+
+
+def main() -> None:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, default=60, help="rendered frames per case (default 60)")
+    args = p.parse_args()
+    repeat = args.repeat or 5
+    from servo.app._replay import ReplayOptions, run_replay
+    from vision import save_camera
+
+    scene, ref_rgb, frames = render_frames(args.frames)
+    camera = scene.camera
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmpd:
+        tmp = Path(tmpd)
+        cv2.imwrite(str(tmp / "reference.png"), cv2.cvtColor(ref_rgb, cv2.COLOR_RGB2BGR))
+        save_camera(camera, tmp / "camera.yaml")
+        vw = cv2.VideoWriter(str(tmp / "in.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 20.0, (camera.width, camera.height))
+        for f in frames:
+            vw.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+        vw.release()
+        dec = decode_ms(tmp / "in.mp4")
+        for features in ("dots", "tags"):
+            cfg, reference = case_setup(scene, ref_rgb, features)
+            stages = stage_times(frames, reference, cfg, camera, tmp)
+            # a config.toml for the end-to-end replay
+            from servo.app._runfolder import RunFolder
+
+            RunFolder(tmp).write_toml(f"config_{features}.toml",
+                                      {"servo": cfg.to_dict(), "model": reference.model.to_dict()})
+            for with_video in (False, True):
+                times, statuses = [], []
+                for r in range(repeat + 1):
+                    dt, statuses = loop(frames, reference, cfg, camera, tmp / "v.mp4" if with_video else None,
+                                        tmp / "log.csv")
+                    if r:  # the first is a warm-up
+                        times.append(dt)
+                t = statistics.median(times)
+                ok = sum(s == "ok" for s in statuses)
+                rows.append({"features": features, "input": "memory", "video": "yes" if with_video else "no",
+                             "fps": len(frames) / t, "ms_per_frame": 1e3 * t / len(frames),
+                             "ok": f"{ok}/{len(frames)}", **stages, "decode_ms": None})
+                e2e = []
+                for r in range(max(2, repeat // 2) + 1):
+                    s = run_replay(ReplayOptions(tmp / "in.mp4", tmp / "reference.png", tmp / f"out{r}",
+                                                 tmp / "camera.yaml", tmp / f"config_{features}.toml",
+                                                 video=with_video, plots=False, progress=False))
+                    if r:
+                        e2e.append(s)
+                fps = statistics.median(s["fps"] for s in e2e)
+                rows.append({"features": features, "input": "mp4", "video": "yes" if with_video else "no",
+                             "fps": fps, "ms_per_frame": 1e3 / fps, "ok": f"{e2e[0]['frames_ok']}/{e2e[0]['frames']}",
+                             **stages, "decode_ms": dec})
+    cols = [("features", "features"), ("input", "input"), ("video", "video"), ("fps", "frames/s"),
+            ("ms_per_frame", "ms/frame"), ("ok", "ok"), ("step_ms", "servo_step ms"), ("measure_ms", "measure ms"),
+            ("annotate_ms", "annotate ms"), ("video_write_ms", "mp4v write ms"), ("decode_ms", "mp4 decode ms")]
+    report(f"replay throughput, 640x480, {args.frames} frames, median of {repeat} (target >= 200 frames/s: dots, "
+           "no video)", rows, cols, args.json, {"frames": args.frames, "repeat": repeat})
+
+
+if __name__ == "__main__":
+    main()
