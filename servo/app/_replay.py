@@ -518,9 +518,16 @@ def _setup(opt: ReplayOptions) -> _Setup:
                               f"is {source.camera.width}x{source.camera.height}; using --camera", stacklevel=2)
         elif source.camera is not None:
             camera, camera_from = source.camera, f"CameraInfo {source.info.get('camera_info_topic')}"
+        elif isinstance(doc.get("camera"), dict):
+            try:
+                camera = Camera(**doc["camera"])
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"--config: {opt.config}: [camera]: {_one_line(exc)}") from None
+            camera_from = f"{opt.config} [camera]"
         else:
             note = f" ({source.info['camera_info_note']})" if source.info.get("camera_info_note") else ""
-            raise InputError(f"--camera: required: {opt.input} holds no camera calibration{note}")
+            raise InputError(f"--camera: required: neither {opt.input}{note} nor a --config [camera] table "
+                             "gives the calibration")
         frames = iter(source)
         first, skipped = None, []
         for fr in frames:  # the first decodable frame fixes the size (the frames before are unreadable)

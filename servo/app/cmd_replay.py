@@ -16,7 +16,8 @@ def add_arguments(p) -> None:
                         "or ROS bag (ROS 1 .bag; ROS 2 folder with metadata.yaml, .mcap or .db3)")
     p.add_argument("--reference", required=True, metavar="IMG", help="reference image (the view at the goal)")
     p.add_argument("--camera", metavar="CAM",
-                   help="calibration file (OpenCV or ROS camera_info YAML); optional when the bag has CameraInfo")
+                   help="calibration file (OpenCV or ROS camera_info YAML); default: the bag's CameraInfo, "
+                        "else the [camera] table of --config")
     p.add_argument("--config", metavar="TOML",
                    help="a teach run's config.toml (robot, mount, scheme, features, gains, feature model)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (log.csv, summary.json, video.mp4, plot)")

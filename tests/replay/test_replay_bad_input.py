@@ -105,7 +105,7 @@ def test_unreadable_reference_calibration_and_config(tmp_path, sample, frames_di
 
 
 def test_no_calibration_at_all_and_conflicting_options(tmp_path, sample, frames_dir):
-    _bad(tmp_path, "--camera", input_path=frames_dir, sample=sample, camera=False)
+    _bad(tmp_path, "--camera", input_path=frames_dir, sample=sample, camera=False, config=False)
     rc, _, err = _run(tmp_path, frames_dir, sample, "--features", "tags")
     assert rc == 2 and "--features" in err
     rc, _, err = _run(tmp_path, frames_dir, sample, "--depth", "2")

@@ -137,6 +137,15 @@ def test_a_failing_step_is_logged_and_the_replay_goes_on(tmp_path, frames_dir, s
     assert "SVD did not converge" in rows[10]["detail"] and s["frames_lost"] == 2
 
 
+def test_calibration_from_the_config_camera_table(tmp_path, frames_dir, sample, folder_replay):
+    rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--config",
+                        sample / "config.toml", "--out", tmp_path / "o", "--no-video", "--no-plots", "--json")
+    assert rc == 0, err
+    rows = read_rows(tmp_path / "o" / "log.csv")
+    assert [r["v"] for r in rows] == [r["v"] for r in read_rows(folder_replay / "log.csv")]
+    assert summary(tmp_path / "o")["camera_from"].endswith("[camera]")
+
+
 def test_max_frames_and_single_image(tmp_path, frames_dir, sample):
     rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--camera",
                         sample / "camera.yaml", "--config", sample / "config.toml", "--out", tmp_path / "o",
