@@ -60,3 +60,21 @@ def test_open_source_rejects_clearly(tmp_path):
     with pytest.raises(InputError, match="--topic"):
         cv2.imwrite(str(tmp_path / "a.png"), _color_image())
         open_source(tmp_path, topic="/camera/image")
+
+
+def test_corrupt_video_frame_in_the_middle_is_unreadable(tmp_path):
+    path = tmp_path / "c.avi"
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 20.0, (64, 48))
+    for j in range(10):
+        vw.write(np.full((48, 64, 3), j * 20, np.uint8))
+    vw.release()
+    data = bytearray(path.read_bytes())
+    soi = [i for i in range(len(data) - 1) if data[i] == 0xFF and data[i + 1] == 0xD8]  # JPEG starts
+    assert len(soi) == 10
+    data[soi[5]: soi[5] + 200] = bytes(200)  # wipe frame 5's JPEG header
+    path.write_bytes(bytes(data))
+    frames = list(open_source(path))
+    assert [f.index for f in frames] == list(range(10))
+    assert [f.image is None for f in frames] == [False] * 5 + [True] + [False] * 4
+    assert "decode" in frames[5].error
+    assert [round(int(f.image[0, 0, 0]) / 20) for f in frames if f.image is not None] == [0, 1, 2, 3, 4, 6, 7, 8, 9]
