@@ -22,12 +22,11 @@ message time (``header.stamp``, or the record time when the stamp is zero), from
 from __future__ import annotations
 
 import math
-import re
 import sys
 import time
 import tomllib
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 

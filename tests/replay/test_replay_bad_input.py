@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import pytest
 
 from conftest import read_rows, summary, vservo, write_pngs
 
