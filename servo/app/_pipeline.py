@@ -30,6 +30,7 @@ import numpy as np
 from vision import (
     Camera,
     detect_dots,
+    detect_lines,
     KeypointMatcher,
     Measurement,
     inv_T,
@@ -78,6 +79,9 @@ class ServoConfig:
     hold_steps: int = 10
     border_px: float = 15.0
     posture_gains: tuple = (0.6, 1.5, 1.0)  # PosturePBVS gamma, k, h
+    pbvs_near_m: float = 0.08  # PBVS: posture law beyond this distance to the goal, (t, theta u) law within
+    stop_pose_m: float = 0.002  # PBVS stop: estimated position error [m] ...
+    stop_pose_rad: float = 0.003  # ... and heading error [rad]
     # robot (differential drive) and camera mount
     wheel_radius: float = 0.05
     wheel_base: float = 0.3
@@ -224,6 +228,19 @@ def command_limits(cfg: ServoConfig):
     return lim, W
 
 
+MIN_KEYPOINTS_OK = 30
+ACQUIRE_LINE_OFFSET_PX = 4.0  # sigma of the line offset cost around the predicted pattern [px]
+TRACK_LINE_OFFSET_PX, TRACK_LINE_ANGLE_DEG = 3.0, 2.0  # ... and from frame to frame
+ACQUIRE_REGION_GATE_PX = 250.0
+
+
+def _as_prediction(ref: Measurement, previous: Measurement) -> Measurement:
+    """The reference's rows with the previous frame's values where they were seen."""
+    vals = np.where(previous.valid[:, None], previous.values, ref.values)
+    uv = np.where(previous.valid[:, None], previous.uv_px, ref.uv_px)
+    return Measurement(ref.kind, ref.ids, vals, uv, ref.valid, np.arange(len(ref)), ref.t, ref.association, dict(ref.extra))
+
+
 def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measurement | None, t: float):
     rm = ref.measurement
     if kind == "dots":
@@ -242,10 +259,81 @@ def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measure
     if kind == "tags":
         return measure_tags(image, camera, rm, t=t)
     if kind == "lines":
-        return measure_lines(image, camera, rm, t=t)
+        if previous is None or previous.n_valid < max(2, rm.n_valid // 2):
+            # acquisition: where is the reference's line pattern? (scale + shift of the image)
+            pred = _line_pattern_prediction(rm, detect_lines(image, camera), 0.5 * (camera.fx + camera.fy))
+            if pred is not None:
+                m = measure_lines(image, camera, pred, t=t, match_kwargs={"offset_scale_px": ACQUIRE_LINE_OFFSET_PX})
+                return replace(m, extra={**m.extra, "oriented": rm.extra.get("oriented", True)})
+            return measure_lines(image, camera, rm, t=t, match_kwargs={"offset_scale_px": ACQUIRE_LINE_OFFSET_PX})
+        # tracking: the previous frame's lines are the prediction, the ids stay the reference's
+        m = measure_lines(image, camera, _as_prediction(rm, previous), t=t,
+                          match_kwargs={"offset_scale_px": TRACK_LINE_OFFSET_PX, "angle_scale_deg": TRACK_LINE_ANGLE_DEG})
+        return replace(m, extra={**m.extra, "oriented": rm.extra.get("oriented", True)})
     if kind == "regions":
-        return measure_regions(image, camera, rm, predicted_uv_px=predict_uv(rm, previous), t=t)
+        gate = 80.0 if previous is not None and previous.n_valid == rm.n_valid else ACQUIRE_REGION_GATE_PX
+        return measure_regions(image, camera, rm, predicted_uv_px=predict_uv(rm, previous), max_dist_px=gate, t=t)
     return measure_keypoints(image, camera, ref.matcher, t=t)
+
+
+def _line_pattern_prediction(ref: Measurement, lines, f_px: float, max_angle_deg: float = 8.0,
+                             tol_px: float = 4.0):
+    """Where the reference lines lie among the detected (oriented) lines.
+
+    Model: the image is scaled by s and shifted by (tx, ty) (normalized coordinates), which maps
+    a line (rho, theta) to (s rho + tx cos theta + ty sin theta, theta). Every triple of
+    reference lines with independent rows, paired with every triple of detections of similar
+    angle and the same edge polarity, gives (s, tx, ty); the one that brings the most reference
+    lines within ``tol_px`` of a detection wins. Returns a prediction Measurement (the
+    reference's rows with predicted rho) or None.
+    """
+    from itertools import combinations, product
+
+    ok = np.flatnonzero(ref.valid)
+    if len(ok) < 3 or len(lines) < 3:
+        return None
+    rr, rt = ref.values[ok, 0], ref.values[ok, 1]
+    dr, dt = np.asarray(lines.rho, float), np.asarray(lines.theta, float)
+    dang = np.abs((dt[None, :] - rt[:, None] + np.pi) % (2 * np.pi) - np.pi)  # (K, N)
+    compat = dang < math.radians(max_angle_deg)
+    cand = [np.flatnonzero(compat[j])[:5] for j in range(len(ok))]
+    rows = np.column_stack([rr, np.cos(rt), np.sin(rt)])
+    triples = []
+    for tri in combinations(range(len(ok)), 3):
+        if any(len(cand[j]) == 0 for j in tri):
+            continue
+        sv = np.linalg.svd(rows[list(tri)], compute_uv=False)
+        if sv[-1] > 1e-3 * sv[0]:
+            triples.append((sv[-1] / sv[0], tri))
+    triples = [tri for _, tri in sorted(triples, reverse=True)[:40]]
+    if not triples:
+        return None
+    A_list, b_list = [], []
+    for tri in triples:
+        for dets in product(*(cand[j] for j in tri)):
+            A_list.append(rows[list(tri)])
+            b_list.append(dr[list(dets)])
+    A, b = np.array(A_list), np.array(b_list)
+    try:
+        x = np.linalg.solve(A, b[..., None])[..., 0]  # (M, 3): s, tx, ty
+    except np.linalg.LinAlgError:
+        return None
+    good = (x[:, 0] > 0.3) & (x[:, 0] < 3.0)
+    if not good.any():
+        return None
+    x = x[good]
+    pred = x @ rows.T  # (M, K) predicted rho
+    d = np.abs(pred[:, :, None] - dr[None, None, :]) * f_px  # (M, K, N) [px]
+    d = np.where(compat[None], d, np.inf).min(axis=2)
+    hits = (d < tol_px).sum(axis=1)
+    resid = np.where(d < tol_px, d, 0.0).sum(axis=1)
+    best = int(np.lexsort((resid, -hits))[0])
+    if hits[best] < 3:
+        return None
+    vals = ref.values.copy()
+    vals[ok, 0] = pred[best]
+    return Measurement(ref.kind, ref.ids, vals, ref.uv_px, ref.valid, np.arange(len(ref)), ref.t, ref.association,
+                       dict(ref.extra))
 
 
 def _pattern_prediction(ref_uv: np.ndarray, det_uv: np.ndarray, gate_px: float, max_rotation: float = math.pi / 4):
@@ -456,7 +544,8 @@ def _plane_depths(meas: Measurement, planes) -> np.ndarray:
 def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: StepState,
                camera: Camera | None = None) -> tuple[StepResult, StepState]:
     """One control step from one image. Pure in (image, t, reference, cfg, state)."""
-    from servo import IBVS, AdaptiveGain, Hybrid25D, Hybrid25DFeature, PoseFeature, PosturePBVS, FeatureSet
+    from servo import IBVS, PBVS, AdaptiveGain, FeatureSet, Hybrid25D, Hybrid25DFeature, PoseFeature, PosturePBVS
+    from servo import robot_pose_error
     from servo import ServoError, saturate, unicycle_jacobian
 
     camera = camera or reference.camera
@@ -492,6 +581,7 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
     cTt = _pnp(model, meas, camera, state.cTt) if cfg.features != "lines" and cfg.features != "regions" else None
     gain = AdaptiveGain(*cfg.gain) if isinstance(cfg.gain, (tuple, list)) else cfg.gain
     stop_err = 0.0  # convergence is decided on pixels below
+    pose_ok = False
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the margin is logged; the law's warning would flood
@@ -521,9 +611,19 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
                     return finish("lost" if lost <= cfg.hold_steps else "stop", np.zeros(2),
                                   new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
                 cdTc = model.cdTt @ inv_T(cTt)
-                g, k_, h = cfg.posture_gains
-                law = PosturePBVS(rTc=rTc, gamma=g, k=k_, h=h, stop_error=1e-300)
-                step = law(FeatureSet((PoseFeature.from_cdTc(cdTc),)), None, cJq)
+                x_r, y_r, phi_r = robot_pose_error(cdTc, rTc)
+                pose_ok = math.hypot(x_r, y_r) < cfg.stop_pose_m and abs(phi_r) < cfg.stop_pose_rad
+                s_pose = FeatureSet((PoseFeature.from_cdTc(cdTc),))
+                if math.hypot(x_r, y_r) > cfg.pbvs_near_m:
+                    # far: the posture law corrects the lateral offset with a curved path
+                    g, k_, h = cfg.posture_gains
+                    law = PosturePBVS(rTc=rTc, gamma=g, k=k_, h=h, stop_error=1e-300)
+                    step = law(s_pose, None, cJq)
+                else:
+                    # near: the polar angles of the posture law are singular at the goal (pose
+                    # noise swings them by pi); the (t, theta u) law projected on (v, omega) is not
+                    law = PBVS(gain=gain, L_from="current", stop_error=1e-300, warn_margin=False)
+                    step = law(s_pose, FeatureSet((PoseFeature.desired("cdTc"),)), cJq)
             else:  # hybrid 2.5D: rotation and depth ratio from the pose/homography, one image point
                 cdR, ratio, j = _hybrid_geometry(model, meas, ref, camera, cTt, valid)
                 if cdR is None:
@@ -542,12 +642,18 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
                       new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
     q = np.asarray(step.q_dot, float)
     frac = float(valid.sum()) / max(int(ref.valid.sum()), 1)
+    if cfg.features == "keypoints":
+        # only a fraction of the reference keypoints is ever matched: enough inliers is "ok"
+        frac = 1.0 if valid.sum() >= MIN_KEYPOINTS_OK else frac
     status = "ok" if frac >= 1.0 else "partial"
     if status == "partial":
         q = q * frac  # slow down while features are missing
     lim, W = command_limits(cfg)
     q, scale = saturate(q, lim, W)
-    settled = state.settled + 1 if (status == "ok" and err_px < cfg.stop_px) else 0
+    small = err_px < cfg.stop_px
+    if cfg.scheme == "pbvs":  # PBVS stops on its own (task-space) error; pixels are a sanity bound
+        small = small and pose_ok
+    settled = state.settled + 1 if (status == "ok" and small) else 0
     converged = settled >= cfg.settle_steps
     new_state = StepState(state.k + 1, meas, 0, settled, state.q_dot0 if state.q_dot0 is not None else q, cTt)
     return finish(status, q, step, float(step.margin), float(step.error_norm), cTt, converged, step.mode, scale, new_state)

@@ -65,6 +65,10 @@ LOG_COLUMNS = [
 
 #: weight of a PnP pose estimate against odometry, per frame (a complementary filter)
 LOCALIZATION_GAIN = 0.2
+#: replan from the corrected pose once the target has been seen for this many frames after at
+#: least REPLAN_MIN_BLIND frames without it (the odometry drift is then corrected, and the MPC
+#: alone could not remove a lateral offset near the end of the path)
+REPLAN_AFTER_SEEN, REPLAN_MIN_BLIND, REPLAN_MIN_DIST = 8, 10, 0.25
 
 
 class TeachError(RuntimeError):
@@ -81,6 +85,7 @@ class TeachOptions:
     scheme: str = "ibvs"
     features: str | None = None
     standoff: float = 0.3  # m
+    handoff_speed: float = 0.1  # m/s at the pre-goal: the MPC keeps control authority to the end
     dt: float = 0.05  # s
     odometry_noise: float = 0.01  # relative std of v and omega increments
     seed: int = 0
@@ -247,7 +252,8 @@ def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) 
                 keep.append(i)
                 planes.append(best["plane_c"])
     elif kind == "regions":
-        regs = truth["regions"]
+        region_targets = {t.name for t in scene.targets if t.kind == "region"}
+        regs = [r for r in truth["regions"] if r["target"] in region_targets]
         for i in range(len(meas)):
             if not meas.valid[i] or not regs:
                 continue
@@ -319,9 +325,9 @@ def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overri
     if features in ("lines", "regions"):
         cfg = replace(cfg, L_from="desired", min_features=2 if features == "lines" else 1)
     if features == "keypoints":
-        cfg = replace(cfg, border_px=0.0)
+        cfg = replace(cfg, border_px=0.0, stop_px=0.8, min_features=8)
     if scheme == "pbvs":
-        cfg = replace(cfg, stop_px=0.5)
+        cfg = replace(cfg, stop_px=1.0)
     return replace(cfg, **(overrides or {}))
 
 
@@ -397,21 +403,30 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
     try:
         # ------------------------------------------------------------ approach
         t0_phase, step0 = t, step
-        path = path_between_poses(start, pregoal)
         rb = scene.robot
-        profile = velocity_profile(path, at_max=rb.a_max, ar_max=rb.ar_max, v_max=rb.v_max,
-                                   wheel=DiffDrive(rb.wheel_radius, rb.wheel_base, rb.wheel_speed_max))
-        traj = profile.trajectory(opt.dt)
+        wheel = DiffDrive(rb.wheel_radius, rb.wheel_base, rb.wheel_speed_max)
+
+        def plan(q_from, v_start):
+            path = path_between_poses(q_from, pregoal)
+            profile = velocity_profile(path, at_max=rb.a_max, ar_max=rb.ar_max, v_max=rb.v_max, wheel=wheel,
+                                       v_start=min(max(v_start, 0.0), 0.9 * rb.v_max), v_end=opt.handoff_speed)
+            traj = profile.trajectory(opt.dt)
+            return path, profile, traj, MPCTracker(traj)
+
+        path, profile, traj, tracker = plan(start, 0.0)
         planned = np.column_stack([traj.x, traj.y])
-        np.savetxt(run.file("planned_path.csv", "planned_path"), planned, delimiter=",", header="x,y", comments="")
-        tracker = MPCTracker(traj)
+        planned_all = [planned]
+        summary["planned_time_s"] = float(profile.traversal_time)
+        summary["path_length_m"] = float(path.length)
         lim, W = command_limits(cfg)
         from servo import saturate
 
         handoff_state = None
-        n_traj = len(traj.t)
         matchers = {}
-        for k in range(n_traj + opt.max_handoff_wait):
+        k, waited, unseen, seen, replans, last_blind = 0, 0, 0, 0, 0, 0
+        v = 0.0
+        while True:
+            n_traj = len(traj.t)
             wTc = scene.rig.wTc(q_true)
             frame = render(scene, wTc, camera, depth=False)
             wTc_est, _, reproj = estimate_camera_pose(frame.rgb, camera, scene, matchers)
@@ -423,17 +438,35 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
                     d[2] = wrap_angle(d[2])
                     q_est = q_est + LOCALIZATION_GAIN * d
                     localized = True
+            seen, unseen = (seen + 1, unseen) if localized else (0, unseen + 1)
+            # re-acquired the target after flying blind on odometry: replan from the corrected pose
+            if localized and seen == REPLAN_AFTER_SEEN and last_blind >= REPLAN_MIN_BLIND and replans < 3 \
+                    and math.hypot(pregoal[0] - q_est[0], pregoal[1] - q_est[1]) > REPLAN_MIN_DIST:
+                path, profile, traj, tracker = plan(q_est, v)
+                planned_all.append(np.column_stack([traj.x, traj.y]))
+                replans += 1
+                k = 0
+                n_traj = len(traj.t)
+            if not localized:
+                last_blind = unseen
             handoff = False
             res = None
             if k >= n_traj - 1:
                 res, _ = servo_step(frame.rgb, t, reference, cfg, StepState())
-                handoff = res.status == "ok" and res.margin > 0
+                # NaN margin: not defined for the law (posture PBVS) - only a known bad margin blocks
+                handoff = res.status == "ok" and not res.margin <= 0
+                waited += 1
             if handoff:
                 handoff_state = res
                 break
+            if waited > opt.max_handoff_wait:
+                break
             kk = min(k, n_traj - 1)
-            v, w = tracker.command(kk, q_est)
-            (v, w), scale = saturate([v, w], lim, W)
+            if k < n_traj - 1:
+                v, w = tracker.command(kk, q_est)
+                (v, w), scale = saturate([v, w], lim, W)
+            else:  # the profile is done: wait (standing) for the handoff criterion
+                v, w, scale = 0.0, 0.0, 1.0
             _log_row(logf, step, t, "approach", q_true, q_est, v, w, res, scale, traj.x[kk], traj.y[kk], localized)
             if video is not None:
                 video.write(annotate(frame.bgr, lines=[f"approach  step {step}", fmt_cmd(v, w)]))
@@ -441,12 +474,14 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
             nv = 1 + opt.odometry_noise * rng.standard_normal(2)
             q_est = _unicycle(q_est, v * nv[0], w * nv[1], opt.dt)
             step += 1
+            k += 1
             t += opt.dt
             bar.set_description(f"approach {k}/{n_traj}")
             bar.update(1)
+        planned = np.vstack(planned_all)
+        np.savetxt(run.file("planned_path.csv", "planned_path"), planned, delimiter=",", header="x,y", comments="")
         summary["phases"].append({"name": "approach", "steps": step - step0, "time_s": t - t0_phase,
-                                  "planned_time_s": float(profile.traversal_time), "path_length_m": float(path.length)
-                                  if hasattr(path, "length") else None})
+                                  "replans": replans})
         if handoff_state is None:
             summary["reason"] = "handoff criterion not met (features not all seen with a positive margin)"
             raise TeachError(summary["reason"])
