@@ -74,6 +74,9 @@ class ServoConfig:
     dt: float = 0.05
     stop_px: float = 0.3
     settle_steps: int = 3
+    settle_px: float = 1.0  # ... or below this while the command has died out:
+    still_v: float = 5e-4  # |v| [m/s] and
+    still_omega: float = 2e-3  # |omega| [rad/s] below these
     max_steps: int = 600
     min_features: int = 3
     hold_steps: int = 10
@@ -653,6 +656,10 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
     small = err_px < cfg.stop_px
     if cfg.scheme == "pbvs":  # PBVS stops on its own (task-space) error; pixels are a sanity bound
         small = small and pose_ok
+    # a 2-DOF robot cannot remove every image error (a lateral offset is a local minimum of the
+    # law): stopped within settle_px counts as converged too
+    still = abs(q[0]) < cfg.still_v and abs(q[1]) < cfg.still_omega
+    small = small or (err_px < cfg.settle_px and still)
     settled = state.settled + 1 if (status == "ok" and small) else 0
     converged = settled >= cfg.settle_steps
     new_state = StepState(state.k + 1, meas, 0, settled, state.q_dot0 if state.q_dot0 is not None else q, cTt)

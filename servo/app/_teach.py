@@ -29,7 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from control import DiffDrive, MPCTracker, path_between_poses, unicycle_step, velocity_profile
+from control import DiffDrive, MPCTracker, path_between_poses, tracking_error, unicycle_step, velocity_profile
 from scenes import Dots, Poster, Scene, Tag, render, wTr_of
 from vision import (
     Camera,
@@ -65,10 +65,14 @@ LOG_COLUMNS = [
 
 #: weight of a PnP pose estimate against odometry, per frame (a complementary filter)
 LOCALIZATION_GAIN = 0.2
+LOCALIZATION_GATE_M, LOCALIZATION_GATE_RAD = 0.15, math.radians(8.0)  # innovation gate vs odometry
+LOCALIZATION_FULL_RANGE_M = 1.2  # full gain within this range of the target frame's origin, (r0/r)^2 beyond
 #: replan from the corrected pose once the target has been seen for this many frames after at
 #: least REPLAN_MIN_BLIND frames without it (the odometry drift is then corrected, and the MPC
 #: alone could not remove a lateral offset near the end of the path)
 REPLAN_AFTER_SEEN, REPLAN_MIN_BLIND, REPLAN_MIN_DIST = 8, 10, 0.25
+#: hand off past the pre-goal once the (estimated) robot is on the goal's line, or at the path's end
+HANDOFF_LATERAL_M, HANDOFF_HEADING_RAD = 0.002, math.radians(0.3)
 
 
 class TeachError(RuntimeError):
@@ -85,7 +89,6 @@ class TeachOptions:
     scheme: str = "ibvs"
     features: str | None = None
     standoff: float = 0.3  # m
-    handoff_speed: float = 0.1  # m/s at the pre-goal: the MPC keeps control authority to the end
     dt: float = 0.05  # s
     odometry_noise: float = 0.01  # relative std of v and omega increments
     seed: int = 0
@@ -113,10 +116,12 @@ def default_features(scene: Scene) -> str:
 
 
 # --------------------------------------------------------------------------- pose from known targets
-def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | None = None):
+def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | None = None, wTc_pred=None):
     """``wTc`` from the known targets seen in ``image`` (tags, else dots, else poster), or None.
 
-    Returns ``(wTc, how, reproj_px)``.
+    Returns ``(wTc, how, reproj_px)``. With a prediction ``wTc_pred``, an ambiguous planar pose
+    (the two IPPE solutions fit about equally well: small or far targets) is resolved by taking
+    the solution nearer to the prediction.
     """
     tags = [t for t in scene.targets if isinstance(t, Tag)]
     if tags:
@@ -130,7 +135,7 @@ def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | N
                         P_w.extend(p for _, p in t.points)
                         uv.extend(corners)
         if len(P_w) >= 4:
-            return _pnp_world(np.array(P_w), np.array(uv), camera, "tags")
+            return _pnp_world(np.array(P_w), np.array(uv), camera, "tags", wTc_pred)
     for t in scene.targets:
         if isinstance(t, Dots) and len(t.points) >= 4:
             res = _dots_pose(image, camera, t)
@@ -144,11 +149,11 @@ def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | N
             m = matchers[t.name].match(image)
             if len(m.ref_index) >= 12:
                 P_w = t._to_w(t.image_to_target(m.ref_uv_px))
-                return _pnp_world(P_w, m.uv_px, camera, "poster")
+                return _pnp_world(P_w, m.uv_px, camera, "poster", wTc_pred)
     return None, "none", math.nan
 
 
-def _pnp_world(P_w, uv, camera, how):
+def _pnp_world(P_w, uv, camera, how, wTc_pred=None):
     # express in a frame where the points are planar if they are (IPPE is exact for planes)
     c = P_w.mean(axis=0)
     _, _, Vt = np.linalg.svd(P_w - c)
@@ -163,10 +168,16 @@ def _pnp_world(P_w, uv, camera, how):
         res = solve_pnp(P_f, uv, camera, "ippe" if planar else "sqpnp")
     except (ValueError, cv2.error):
         return None, "none", math.nan
-    cTf = res.cTt
-    if cTf[2, 3] <= 0:
+    sols = [sol for sol in res.solutions if sol.cTt[2, 3] > 0]
+    if not sols:
         return None, "none", math.nan
-    return wTf @ inv_T(cTf), how, res.reproj_px
+    best = sols[0]
+    if wTc_pred is not None and len(sols) > 1 and sols[1].reproj_px < 2.0 * max(sols[0].reproj_px, 0.05):
+        def dist(sol):
+            wTc = wTf @ inv_T(sol.cTt)
+            return np.linalg.norm(wTc[:3, 3] - wTc_pred[:3, 3]) + 0.5 * np.linalg.norm(wTc[:3, 2] - wTc_pred[:3, 2])
+        best = min(sols[:2], key=dist)
+    return wTf @ inv_T(best.cTt), how, best.reproj_px
 
 
 def _dots_pose(image, camera, target: Dots):
@@ -313,6 +324,29 @@ def _ray_plane(wTcd, ray_c, target):
 
 
 # --------------------------------------------------------------------------- the run
+def approach_path(q_start, pregoal, goal, step: float = 0.01):
+    """Start -> pre-goal (quintic Hermite, headings matched) then straight on to the goal.
+
+    The straight end lets the MPC settle on the goal's line before the handoff at the
+    pre-goal: a unicycle cannot remove a lateral offset once it stands still. Both pieces are
+    sampled every ``step`` m and joined by one C² interpolating spline.
+    """
+    from control import SplinePath
+
+    curve = path_between_poses(q_start, pregoal)
+    n = max(int(curve.length / step), 8)
+    u = np.linspace(curve.u_min, curve.u_max, n + 1)
+    pts = curve.position(u)
+    d = math.hypot(goal[0] - pregoal[0], goal[1] - pregoal[1])
+    if d > step:
+        s = np.arange(step, d + 1e-9, step)
+        line = np.column_stack([pregoal[0] + s * math.cos(goal[2]), pregoal[1] + s * math.sin(goal[2])])
+        pts = np.vstack([pts, line])
+    keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-6])
+    return SplinePath(pts[keep])
+
+
+
 class _Interrupted(Exception):
     pass
 
@@ -407,13 +441,17 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
         wheel = DiffDrive(rb.wheel_radius, rb.wheel_base, rb.wheel_speed_max)
 
         def plan(q_from, v_start):
-            path = path_between_poses(q_from, pregoal)
+            path = approach_path(q_from, pregoal, goal)
             profile = velocity_profile(path, at_max=rb.a_max, ar_max=rb.ar_max, v_max=rb.v_max, wheel=wheel,
-                                       v_start=min(max(v_start, 0.0), 0.9 * rb.v_max), v_end=opt.handoff_speed)
+                                       v_start=min(max(v_start, 0.0), 0.9 * rb.v_max), v_end=0.0)
             traj = profile.trajectory(opt.dt)
-            return path, profile, traj, MPCTracker(traj)
+            # the handoff may happen once the reference has passed the pre-goal (standoff from the goal)
+            d_goal = np.hypot(traj.x - goal[0], traj.y - goal[1])
+            past = np.flatnonzero(d_goal <= opt.standoff + 1e-9)
+            k_pre = int(past[0]) if len(past) else len(traj.t) - 1
+            return path, profile, traj, MPCTracker(traj), k_pre
 
-        path, profile, traj, tracker = plan(start, 0.0)
+        path, profile, traj, tracker, k_pre = plan(start, 0.0)
         planned = np.column_stack([traj.x, traj.y])
         planned_all = [planned]
         summary["planned_time_s"] = float(profile.traversal_time)
@@ -429,20 +467,25 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
             n_traj = len(traj.t)
             wTc = scene.rig.wTc(q_true)
             frame = render(scene, wTc, camera, depth=False)
-            wTc_est, _, reproj = estimate_camera_pose(frame.rgb, camera, scene, matchers)
+            wTc_est, _, reproj = estimate_camera_pose(frame.rgb, camera, scene, matchers, scene.rig.wTc(q_est))
             localized = False
-            if wTc_est is not None and reproj < 1.5:
+            if wTc_est is not None and reproj < 1.0:
                 q_meas = np.array(planar_pose(wTc_est @ inv_T(rTc)))
-                if abs(wTc_est[2, 3] - wTc[2, 3]) < 0.1:  # plausible (camera height)
-                    d = q_meas - q_est
-                    d[2] = wrap_angle(d[2])
-                    q_est = q_est + LOCALIZATION_GAIN * d
+                d = q_meas - q_est
+                d[2] = wrap_angle(d[2])
+                # plausible (camera height as mounted) and consistent with odometry (gate)
+                if abs(wTc_est[2, 3] - rTc[2, 3]) < 0.05 and math.hypot(d[0], d[1]) < LOCALIZATION_GATE_M \
+                        and abs(d[2]) < LOCALIZATION_GATE_RAD:
+                    # a far target gives a poor pose (its error grows with the square of the range)
+                    rng_m = float(np.linalg.norm(inv_T(wTc_est)[:3, 3]))
+                    gain = LOCALIZATION_GAIN * min(1.0, (LOCALIZATION_FULL_RANGE_M / max(rng_m, 1e-3)) ** 2)
+                    q_est = q_est + gain * d
                     localized = True
             seen, unseen = (seen + 1, unseen) if localized else (0, unseen + 1)
             # re-acquired the target after flying blind on odometry: replan from the corrected pose
             if localized and seen == REPLAN_AFTER_SEEN and last_blind >= REPLAN_MIN_BLIND and replans < 3 \
                     and math.hypot(pregoal[0] - q_est[0], pregoal[1] - q_est[1]) > REPLAN_MIN_DIST:
-                path, profile, traj, tracker = plan(q_est, v)
+                path, profile, traj, tracker, k_pre = plan(q_est, v)
                 planned_all.append(np.column_stack([traj.x, traj.y]))
                 replans += 1
                 k = 0
@@ -451,17 +494,19 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
                 last_blind = unseen
             handoff = False
             res = None
-            if k >= n_traj - 1:
+            kk = min(k, n_traj - 1)
+            e_trk = tracking_error(q_est, (traj.x[kk], traj.y[kk], traj.phi[kk]))
+            lined_up = seen >= 5 and abs(e_trk[1]) < HANDOFF_LATERAL_M and abs(e_trk[2]) < HANDOFF_HEADING_RAD
+            if k >= k_pre and (lined_up or k >= n_traj - 1):
                 res, _ = servo_step(frame.rgb, t, reference, cfg, StepState())
                 # NaN margin: not defined for the law (posture PBVS) - only a known bad margin blocks
                 handoff = res.status == "ok" and not res.margin <= 0
-                waited += 1
+                waited += k >= n_traj - 1
             if handoff:
                 handoff_state = res
                 break
             if waited > opt.max_handoff_wait:
                 break
-            kk = min(k, n_traj - 1)
             if k < n_traj - 1:
                 v, w = tracker.command(kk, q_est)
                 (v, w), scale = saturate([v, w], lim, W)
