@@ -232,6 +232,7 @@ def command_limits(cfg: ServoConfig):
 
 
 MIN_KEYPOINTS_OK = 30
+NEAR_IDENTITY_H = 2e-3  # |H - I| below which the current and reference views are taken as equal
 ACQUIRE_LINE_OFFSET_PX = 4.0  # sigma of the line offset cost around the predicted pattern [px]
 TRACK_LINE_OFFSET_PX, TRACK_LINE_ANGLE_DEG = 3.0, 2.0  # ... and from frame to frame
 ACQUIRE_REGION_GATE_PX = 250.0
@@ -686,14 +687,20 @@ def _hybrid_geometry(model: FeatureModel, meas: Measurement, ref: Measurement, c
     hint = None
     if model.cdTt is not None:
         hint = model.cdTt[:3, 2]
-    sols = decompose_homography(G, camera, ref.uv_px[ok], hint)
-    if not sols:
-        return None, None, None
-    cRcd = sols[0].R
     # Z/Z* of point j: Hn p* = (Z/Z*) p with Hn = K^-1 G K normalized to unit middle singular value
     Kc = camera.K
     Hn = np.linalg.inv(Kc) @ G @ Kc
     Hn /= np.linalg.svd(Hn, compute_uv=False)[1]
+    if np.linalg.norm(Hn * np.sign(Hn[2, 2]) - np.eye(3)) < NEAR_IDENTITY_H:
+        cRcd = np.eye(3)  # at the goal the decomposition is degenerate; the rotation is ~0 there
+    else:
+        sols = decompose_homography(G, camera, ref.uv_px[ok], hint)
+        if sols:
+            cRcd = sols[0].R
+        elif cTt is not None and model.cdTt is not None:
+            cRcd = cTt[:3, :3] @ model.cdTt[:3, :3].T  # from the PnP poses
+        else:
+            return None, None, None
     ps = np.array([*ref.values[j], 1.0])
     hp = Hn @ ps
     if hp[2] < 0:
