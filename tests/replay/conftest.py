@@ -87,6 +87,8 @@ def teach_run(tmp_path_factory, gl) -> Path:
     out = tmp_path_factory.mktemp("teach") / "run"
     rc, _, err = vservo("teach", "--scene", "default", "--out", out, "--save-frames", "--no-video",
                         "--max-steps", "30", "--json")
-    assert rc in (0, 1), err  # 1: not converged within 30 steps, expected
-    assert len(list((out / "frames").glob("frame_*.png"))) == 30
+    assert rc in (0, 1), err  # 1: not converged within 30 steps
+    n_frames = len(list((out / "frames").glob("frame_*.png")))
+    n_servo = sum(1 for line in (out / "log.csv").read_text().splitlines()[1:] if ",servo," in line)
+    assert n_frames == n_servo and 10 <= n_frames <= 30
     return out

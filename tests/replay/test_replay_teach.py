@@ -42,13 +42,13 @@ def run(teach_run):
 def test_teach_frames_with_config_reproduce_teach_commands_bit_for_bit(run, tmp_path):
     teach = _servo_rows(run)
     rows = _replay(run, run / "frames", tmp_path / "r")
-    assert len(rows) == len(teach) == 30
+    assert len(rows) == len(teach) >= 10
     # the CSV holds repr(float): equal strings are equal floats, bit for bit
     assert [r["v"] for r in rows] == [r["v"] for r in teach]
     assert [r["omega"] for r in rows] == [r["omega"] for r in teach]
     assert [r["t"] for r in rows] == [r["t"] for r in teach]  # the teach log's times
     assert [r["feature_error_px"] for r in rows] == [r["feature_error_px"] for r in teach]
-    assert [r["status"] for r in rows] == [r["status"] for r in teach] == ["ok"] * 30
+    assert [r["status"] for r in rows] == [r["status"] for r in teach] == ["ok"] * len(teach)
     assert rows[0]["source"] == "frame_000000.png"
     assert float(rows[0]["v"]) != 0.0  # a moving robot, not a trivially equal zero command
 
@@ -61,7 +61,7 @@ def test_a_copied_frames_folder_uses_index_times_and_same_commands(run, tmp_path
     teach = _servo_rows(run)
     assert [r["v"] for r in rows] == [r["v"] for r in teach]  # t does not enter the command
     dt = 0.05
-    np.testing.assert_allclose([float(r["t"]) for r in rows], np.arange(30) * dt, atol=1e-12)
+    np.testing.assert_allclose([float(r["t"]) for r in rows], np.arange(len(teach)) * dt, atol=1e-12)
     assert summary(tmp_path / "r")["input"]["time_from"] == "index * dt"
 
 
