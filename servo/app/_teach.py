@@ -431,7 +431,9 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
     q_est = q_true.copy()
     step = 0
     t = 0.0
-    bar = tqdm(total=None, disable=not opt.progress, file=sys.stderr, unit="step", dynamic_ncols=True)
+    # disable=None: tqdm stays quiet when stderr is not a terminal (CI logs, pipes)
+    bar = tqdm(total=None, disable=True if not opt.progress else None, file=sys.stderr, unit="step",
+               dynamic_ncols=True, mininterval=0.25)
     last = {}
     planned = None
     try:
@@ -591,7 +593,7 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
         gt = goal_true or goal
         res = last.get("res")
         summary.update({
-            "steps": step, "time_s": t, "wall_time_s": time.perf_counter() - t_start,
+            "steps": logf.rows, "time_s": t, "wall_time_s": time.perf_counter() - t_start,
             "final_pose": list(q_true),
             "final_position_error_m": float(math.hypot(q_true[0] - gt[0], q_true[1] - gt[1])),
             "final_heading_error_deg": float(abs(math.degrees(wrap_angle(q_true[2] - gt[2])))),

@@ -1,4 +1,4 @@
-"""``vservo demo``: the main job on the built-in default scene, into a new run folder."""
+"""``vservo demo``: ``teach`` on the built-in default scene from its default start, into a new run folder."""
 
 from __future__ import annotations
 
@@ -6,36 +6,42 @@ import sys
 import time
 from pathlib import Path
 
-from ._cliutil import add_json_flag, emit_json
+from ._cliutil import add_json_flag
 
-HELP = "run the main job on the default scene (default start) into a new run folder"
+HELP = "teach on the default scene from its default start, into a new run folder (runs/demo-<time>)"
 
 
 def add_arguments(p) -> None:
     p.add_argument("--out", help="run folder (default: runs/demo-<date>-<time>)")
+    p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
+    p.add_argument("--features", choices=["dots", "tags", "lines", "regions", "keypoints"],
+                   help="features (default: dots)")
     add_json_flag(p)
 
 
 def run(args) -> int:
-    import cv2
-
-    from scenes import load_scene, render
-
-    from .cmd_snapshot import truth_json
-    from ._cliutil import to_jsonable
-    import json
+    from .cmd_teach import options_from_args, report
+    from ._teach import TeachError, run_teach
 
     out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
-    scene = load_scene("default")
-    outputs = {}
-    for name, q in (("start", scene.start), ("goal", scene.goal)):
-        wTc = scene.rig.wTc(q)
-        frame = render(scene, wTc)
-        cv2.imwrite(str(out / f"{name}.png"), frame.bgr)
-        (out / f"{name}_truth.json").write_text(json.dumps(to_jsonable(truth_json(scene.truth(wTc))), indent=1))
-        outputs[name] = str(out / f"{name}.png")
-    if args.json:
-        emit_json({"outputs": outputs, "scene": scene.name})
-    print(f"demo: wrote {out}/ (start.png, goal.png and their ground truth)", file=sys.stderr)
-    return 0
+    ns = _Args(scene="default", reference=None, start=None, scheme=args.scheme, features=args.features,
+               save_frames=False, no_video=False, standoff=0.3, dt=0.05, odometry_noise=0.01, max_steps=600, seed=0,
+               json=args.json)
+    opt = options_from_args(ns, out)
+    try:
+        summary = run_teach(opt)
+    except TeachError:
+        import json
+
+        summary = json.loads((out / "summary.json").read_text())
+    code = report(summary, args.json)
+    if not args.json:
+        outs = summary["outputs"]
+        print("look at: " + ", ".join(Path(outs[k]).name for k in ("video", "plot_path", "plot_error", "plot_features")
+                                      if k in outs), file=sys.stderr)
+    return code
+
+
+class _Args:
+    def __init__(self, **kw):
+        self.__dict__.update(kw)

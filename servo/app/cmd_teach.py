@@ -63,10 +63,14 @@ def report(summary: dict, as_json: bool) -> int:
         emit_json(summary)
     else:
         state = "converged" if summary["converged"] else f"did not converge ({summary.get('reason', '')})"
-        print(f"teach: {state} after {summary['steps']} steps ({summary.get('time_s', 0):.1f} s simulated); "
-              f"final error {summary['final_feature_error_px']:.3f} px, "
-              f"{summary['final_position_error_m'] * 100:.2f} cm, {summary['final_heading_error_deg']:.2f} deg",
-              file=sys.stderr)
+
+        def num(key, fmt, scale=1.0):
+            v = summary.get(key)
+            return "n/a" if v is None else format(v * scale, fmt)
+
+        print(f"teach: {state} after {summary['steps']} steps ({summary.get('time_s') or 0:.1f} s simulated); "
+              f"final error {num('final_feature_error_px', '.3f')} px, {num('final_position_error_m', '.2f', 100)} cm, "
+              f"{num('final_heading_error_deg', '.2f')} deg", file=sys.stderr)
         print(f"outputs in {Path(summary['outputs']['summary']).parent}/", file=sys.stderr)
     if summary.get("interrupted"):
         return 130

@@ -1,0 +1,173 @@
+"""Teach by showing in rendered scenes: the scenario matrix, the run folder, bad input, SIGINT."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+
+import cv2
+import numpy as np
+import pytest
+
+from servo.app._scenarios import LIMITS, MATRIX, STARTS
+
+pytestmark = pytest.mark.render
+
+#: rows checked in CI (all of the matrix but hybrid-keypoints, which converges from 2 of its 3
+#: starts: see the README's table and bench/teach_matrix.py)
+CI_ROWS = [r for r in MATRIX if r[0] != "hybrid-keypoints"]
+
+
+def _vservo(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "servo.app.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _run(scene, scheme, features, start, out):
+    from scenes import load_scene
+    from servo.app._teach import TeachOptions, run_teach
+
+    opt = TeachOptions(scene=load_scene(scene), out=out, start=(start[0], start[1], math.radians(start[2])),
+                       scheme=scheme, features=features, video=False, plots=False, progress=False)
+    return run_teach(opt)
+
+
+@pytest.mark.parametrize("k", [0, 1, 2])
+@pytest.mark.parametrize("name, scene, scheme, features", CI_ROWS, ids=[r[0] for r in CI_ROWS])
+def test_scenario_converges(tmp_path, name, scene, scheme, features, k):
+    start = STARTS[scene][k]
+    s = _run(scene, scheme, features, start, tmp_path)
+    assert s["converged"], s["reason"]
+    assert s["final_position_error_m"] <= LIMITS["position_m"]
+    assert s["final_heading_error_deg"] <= LIMITS["heading_deg"]
+    assert s["final_feature_error_px"] <= LIMITS["feature_px"]
+    # the handoff happened on the stated criterion
+    m = s["handoff"]["margin"]
+    assert m > 0 if scheme != "pbvs" else (m > 0 or math.isnan(m))  # posture PBVS has no margin
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("teach") / "run"
+    r = _vservo("teach", "--scene", "default", "--out", out, "--save-frames", "--json")
+    return r, out
+
+
+def test_teach_cli_json_and_run_folder(demo_run):
+    r, out = demo_run
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)  # exactly one JSON object on stdout
+    for key in ("converged", "steps", "time_s", "final_feature_error_px", "final_position_error_m",
+                "final_heading_error_deg", "scheme", "features", "seed", "phases", "outputs"):
+        assert key in s, key
+    assert [p["name"] for p in s["phases"]] == ["approach", "servo"]
+    assert sum(p["steps"] for p in s["phases"]) == s["steps"]
+    for key in ("log", "summary", "config", "video", "plot_path", "plot_error", "plot_commands", "plot_features",
+                "frames", "reference"):
+        assert key in s["outputs"], key
+    # log.csv: a row per step, with the contract's columns
+    from servo.app._runfolder import read_log
+
+    log = read_log(out / "log.csv")
+    for col in ("step", "t", "phase", "x", "y", "phi", "v", "omega", "feature_error_px", "margin", "n_features"):
+        assert col in log, col
+    assert len(log["step"]) == s["steps"]
+    np.testing.assert_array_equal(log["step"], np.arange(s["steps"]))
+    # config.toml has everything to replay
+    cfg = tomllib.loads((out / "config.toml").read_text())
+    assert {"run", "camera", "servo", "model"} <= set(cfg)
+    assert cfg["run"]["seed"] == s["seed"] == 0
+    # frames: one lossless PNG per servo step; the video has every step
+    n_servo = int(np.sum(log["phase"] == "servo"))
+    assert len(list((out / "frames").glob("frame_*.png"))) == n_servo
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == s["steps"]
+    cap.release()
+    for k in ("plot_path", "plot_error", "plot_commands", "plot_features"):
+        img = cv2.imread(s["outputs"][k])
+        assert img is not None and img.shape[0] > 200
+
+
+def test_user_reference_from_another_pose(tmp_path):
+    """A reference photo taken at some other pose: the goal is estimated from it (PnP on the tag)."""
+    from scenes import load_scene, render
+    from servo.app._teach import TeachOptions, run_teach
+
+    scene = load_scene("default")
+    goal = (2.2, 0.05, math.radians(3.0))
+    ref = render(scene, scene.rig.wTc(goal)).rgb
+    s = run_teach(TeachOptions(scene=scene, out=tmp_path, reference_image=ref, video=False, plots=False,
+                               progress=False))
+    est = s["goal_estimated"]
+    assert abs(est[0] - goal[0]) < 0.005 and abs(est[1] - goal[1]) < 0.005 and abs(est[2] - goal[2]) < math.radians(0.5)
+    assert s["converged"]
+    # errors are reported against the estimated goal (the true one is unknown for a user's photo)
+    assert math.hypot(s["final_pose"][0] - goal[0], s["final_pose"][1] - goal[1]) < 0.01
+
+
+def test_reference_without_the_target_is_bad_input(tmp_path):
+    from scenes import load_scene, render
+
+    scene = load_scene("default")
+    away = render(scene, scene.rig.wTc((1.0, 0.0, math.pi))).rgb  # looking away from the wall
+    p = tmp_path / "away.png"
+    cv2.imwrite(str(p), cv2.cvtColor(away, cv2.COLOR_RGB2BGR))
+    r = _vservo("teach", "--scene", "default", "--reference", p, "--out", tmp_path / "o")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "reference image: no known target" in r.stderr
+
+
+def test_reference_showing_too_little_is_bad_input(tmp_path):
+    """Only part of the dots in view: the message says how many were found."""
+    from scenes import load_scene, render
+
+    scene = load_scene("default")
+    side = render(scene, scene.rig.wTc((2.3, 0.0, math.radians(-22.0)))).rgb  # tag in view, dots partly out
+    p = tmp_path / "side.png"
+    cv2.imwrite(str(p), cv2.cvtColor(side, cv2.COLOR_RGB2BGR))
+    r = _vservo("teach", "--scene", "default", "--reference", p, "--features", "dots", "--out", tmp_path / "o")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "reference image: found" in r.stderr and "dots" in r.stderr
+
+
+@pytest.mark.parametrize("start, msg", [("3.0,0,0", "inside wall"), ("9,9,0", "off the map"), ("1,2", "x,y,phi_deg")])
+def test_bad_start_is_bad_input(tmp_path, start, msg):
+    r = _vservo("teach", "--scene", "default", "--start", start, "--out", tmp_path / "o")
+    assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr
+    assert len([ln for ln in r.stderr.splitlines() if ln.strip()]) == 1
+
+
+def test_wrong_size_reference_is_bad_input(tmp_path):
+    p = tmp_path / "small.png"
+    cv2.imwrite(str(p), np.full((120, 160, 3), 200, np.uint8))
+    r = _vservo("teach", "--scene", "default", "--reference", p, "--out", tmp_path / "o")
+    assert r.returncode == 2 and "expected a 640x480 image" in r.stderr
+
+
+def test_sigint_leaves_a_valid_log_and_summary(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "servo.app.cli", "teach", "--scene", "default", "--out", str(out),
+                             "--no-video"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = out / "log.csv"
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        if log.exists() and log.read_text().count("\n") > 41:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    from servo.app._runfolder import read_log
+
+    rows = read_log(log)
+    n = len(rows["step"])
+    assert n >= 40
+    np.testing.assert_array_equal(rows["step"], np.arange(n))  # no half-written row
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is True and s["converged"] is False and s["steps"] == n
+    assert "Traceback" not in err
