@@ -1,0 +1,55 @@
+"""Closed-loop rate of the servo phase: render + features + law + robot, 640x480.
+
+For dots and tags on the default scene, from 0.3 m behind the goal, steps timed one by one
+(no video, no files). Prints medians and the implied loop rate; target >= 30 Hz on 2 cores.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+from _common import parser, report
+
+
+def main() -> None:
+    args = parser(__doc__).parse_args()
+    import numpy as np
+
+    from scenes import load_scene, render
+    from servo.app._pipeline import StepState, servo_step
+    from servo.app._teach import _unicycle, reference_from_scene, servo_config_for
+
+    scene = load_scene("default")
+    n = args.repeat or 120
+    rows = []
+    for features in ("dots", "tags"):
+        cfg = servo_config_for(scene, "ibvs", features, 0.05)
+        ref, _, _ = reference_from_scene(render(scene, scene.rig.wTc(scene.goal)).rgb, scene.camera, scene, cfg)
+        g = scene.goal
+        q = np.array([g[0] - 0.3, g[1] + 0.002, g[2] + 0.01])
+        state = StepState()
+        t_render, t_step, t_total = [], [], []
+        for k in range(n):
+            t0 = time.perf_counter()
+            frame = render(scene, scene.rig.wTc(q), depth=False)
+            t1 = time.perf_counter()
+            res, state = servo_step(frame.rgb, k * cfg.dt, ref, cfg, state)
+            t2 = time.perf_counter()
+            q = _unicycle(q, res.v, res.omega, cfg.dt)
+            t3 = time.perf_counter()
+            if k >= 5:  # first frames: acquisition, shader warm-up
+                t_render.append(t1 - t0)
+                t_step.append(t2 - t1)
+                t_total.append(t3 - t0)
+        med = statistics.median(t_total)
+        rows.append({"features": features, "render_ms": statistics.median(t_render) * 1e3,
+                     "servo_step_ms": statistics.median(t_step) * 1e3, "loop_ms": med * 1e3, "loop_hz": 1.0 / med,
+                     "steps": len(t_total)})
+    report("teach closed loop, servo phase, 640x480 (medians)", rows,
+           [("features", "features"), ("render_ms", "render ms"), ("servo_step_ms", "servo_step ms"),
+            ("loop_ms", "loop ms"), ("loop_hz", "loop Hz"), ("steps", "steps")], args.json, {"target_hz": 30})
+
+
+if __name__ == "__main__":
+    main()
