@@ -72,7 +72,7 @@ LOCALIZATION_FULL_RANGE_M = 1.2  # full gain within this range of the target fra
 #: alone could not remove a lateral offset near the end of the path)
 REPLAN_AFTER_SEEN, REPLAN_MIN_BLIND, REPLAN_MIN_DIST = 8, 10, 0.25
 #: hand off past the pre-goal once the (estimated) robot is on the goal's line, or at the path's end
-HANDOFF_LATERAL_M, HANDOFF_HEADING_RAD = 0.002, math.radians(0.3)
+HANDOFF_LATERAL_M, HANDOFF_HEADING_RAD = 0.003, math.radians(0.6)
 
 
 class TeachError(RuntimeError):

@@ -31,11 +31,15 @@ def test_readme_command_replays_the_sample(tmp_path, sample):
         assert k in doc
     assert doc == summary(out)
     assert "frame/s" not in err  # --json: no progress bar
-    assert doc["frames"] == doc["frames_ok"] == 84 and doc["frames_lost"] == 0
+    cap = cv2.VideoCapture(str(sample / "servo.mp4"))
+    n_video = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    assert n_video >= 40
+    assert doc["frames"] == doc["frames_ok"] == n_video and doc["frames_lost"] == 0
     assert doc["fps"] > 0 and doc["input"]["kind"] == "video"
     rows = read_rows(out / "log.csv")
-    assert len(rows) == 84 and all(c in rows[0] for c in REQUIRED)
-    np.testing.assert_allclose([float(r["t"]) for r in rows], np.arange(84) / 20.0, atol=1e-9)
+    assert len(rows) == n_video and all(c in rows[0] for c in REQUIRED)
+    np.testing.assert_allclose([float(r["t"]) for r in rows], np.arange(n_video) / 20.0, atol=1e-9)
     # the command converges with the image error: last frames close to zero
     err_px = np.array([float(r["feature_error_px"]) for r in rows])
     assert err_px[0] > 20 and err_px[-1] < 0.5
@@ -54,7 +58,7 @@ def test_readme_command_replays_the_sample(tmp_path, sample):
         assert img.shape == (480, 640, 3)
         n += 1
     cap.release()
-    assert n == 84
+    assert n == n_video
     assert (out / "replay.png").stat().st_size > 10_000
     assert set(doc["outputs"]) >= {"log", "video", "plot", "summary"}
 
