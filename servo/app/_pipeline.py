@@ -253,7 +253,10 @@ def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measure
         # (re-)acquisition: where is the dot pattern? fit a similarity to the detections
         dots = detect_dots(image)
         pred = _pattern_prediction(rm.uv_px[rm.valid], dots.uv_px, gate_px=6.0)
-        if pred is None:
+        if pred is None and (previous is None or previous.n_valid == 0):
+            # no pattern and nothing tracked: associate nothing rather than guess
+            pred = np.full((len(rm), 2), np.nan)
+        elif pred is None:
             pred = predict_uv(rm, previous)
         else:
             full = np.full((len(rm), 2), np.nan)

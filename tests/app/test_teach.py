@@ -152,7 +152,8 @@ def test_wrong_size_reference_is_bad_input(tmp_path):
 def test_sigint_leaves_a_valid_log_and_summary(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "servo.app.cli", "teach", "--scene", "default", "--out", str(out),
-                             "--no-video"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--no-video", "--dt", "0.01"],  # small steps: a long run, certain to be cut
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = out / "log.csv"
     t0 = time.time()
     while time.time() - t0 < 120:
