@@ -27,6 +27,22 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from servo import (
+    IBVS,
+    PBVS,
+    AdaptiveGain,
+    FeatureSet,
+    Hybrid25D,
+    Hybrid25DFeature,
+    MomentFeature,
+    PoseFeature,
+    PosturePBVS,
+    ServoError,
+    robot_pose_error,
+    saturate,
+    unicycle_jacobian,
+)
+from servo._features import _region_moment_interaction
 from vision import (
     Camera,
     detect_dots,
@@ -231,6 +247,7 @@ def command_limits(cfg: ServoConfig):
     return lim, W
 
 
+_NEVER = 1e-300  # the laws' own stop test is unused: convergence is decided on pixels (and pose)
 MIN_KEYPOINTS_OK = 30
 NEAR_IDENTITY_H = 2e-3  # |H - I| below which the current and reference views are taken as equal
 ACQUIRE_LINE_OFFSET_PX = 4.0  # sigma of the line offset cost around the predicted pattern [px]
@@ -417,8 +434,6 @@ def _pnp(model: FeatureModel, meas: Measurement, camera: Camera, previous_cTt=No
 
 
 def _points_fs(xy, Z, valid, weights):
-    from servo import FeatureSet
-
     return FeatureSet.from_points(np.nan_to_num(xy), Z, valid=tuple(bool(v) for v in valid),
                                   weights=tuple(float(w) for w in weights))
 
@@ -436,9 +451,6 @@ def _depths(model: FeatureModel, cTt, K: int) -> np.ndarray:
 
 
 def _region_fs(meas: Measurement, camera: Camera, planes, valid, a_star, Z_star, components):
-    from servo import FeatureSet, MomentFeature
-    from servo._features import _region_moment_interaction
-
     feats = []
     regions = meas.extra.get("regions")
     for k in range(len(meas)):
@@ -551,10 +563,6 @@ def _plane_depths(meas: Measurement, planes) -> np.ndarray:
 def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: StepState,
                camera: Camera | None = None) -> tuple[StepResult, StepState]:
     """One control step from one image. Pure in (image, t, reference, cfg, state)."""
-    from servo import IBVS, PBVS, AdaptiveGain, FeatureSet, Hybrid25D, Hybrid25DFeature, PoseFeature, PosturePBVS
-    from servo import robot_pose_error
-    from servo import ServoError, saturate, unicycle_jacobian
-
     camera = camera or reference.camera
     meas = _measure(cfg.features, image, camera, reference, state.previous, t)
     ref = reference.measurement
@@ -587,16 +595,15 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
     weights = _border_weights(np.where(valid[:, None], meas.uv_px, np.nan), camera, cfg.border_px)
     cTt = _pnp(model, meas, camera, state.cTt) if cfg.features != "lines" and cfg.features != "regions" else None
     gain = AdaptiveGain(*cfg.gain) if isinstance(cfg.gain, (tuple, list)) else cfg.gain
-    stop_err = 0.0  # convergence is decided on pixels below
     pose_ok = False
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the margin is logged; the law's warning would flood
             if cfg.scheme == "ibvs":
-                law = IBVS(gain=gain, L_from=cfg.L_from, stop_error=stop_err + 1e-300, warn_margin=False)
+                law = IBVS(gain=gain, L_from=cfg.L_from, stop_error=_NEVER, warn_margin=False)
                 if cfg.features in ("dots", "tags", "keypoints"):
                     Z = _depths(model, cTt, K)
-                    Zs = _depths(model, None, K) if model.Z_star is not None else np.full(K, model.Z_default)
+                    Zs = _depths(model, None, K)
                     s = _points_fs(meas.values, Z, valid, weights)
                     s_star = _points_fs(ref.values, Zs, ref.valid, np.ones(K))
                 elif cfg.features == "lines":
@@ -624,12 +631,12 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
                 if math.hypot(x_r, y_r) > cfg.pbvs_near_m:
                     # far: the posture law corrects the lateral offset with a curved path
                     g, k_, h = cfg.posture_gains
-                    law = PosturePBVS(rTc=rTc, gamma=g, k=k_, h=h, stop_error=1e-300)
+                    law = PosturePBVS(rTc=rTc, gamma=g, k=k_, h=h, stop_error=_NEVER)
                     step = law(s_pose, None, cJq)
                 else:
                     # near: the polar angles of the posture law are singular at the goal (pose
                     # noise swings them by pi); the (t, theta u) law projected on (v, omega) is not
-                    law = PBVS(gain=gain, L_from="current", stop_error=1e-300, warn_margin=False)
+                    law = PBVS(gain=gain, L_from="current", stop_error=_NEVER, warn_margin=False)
                     step = law(s_pose, FeatureSet((PoseFeature.desired("cdTc"),)), cJq)
             else:  # hybrid 2.5D: rotation and depth ratio from the pose/homography, one image point
                 cdR, ratio, j = _hybrid_geometry(model, meas, ref, camera, cTt, valid)
@@ -641,7 +648,7 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
                 Zj = float(Zs[j] * ratio)
                 s = FeatureSet((Hybrid25DFeature.from_homography(*meas.values[j], cdR, ratio, Zj),))
                 s_star = FeatureSet((Hybrid25DFeature.desired(*ref.values[j], float(Zs[j])),))
-                law = Hybrid25D(gain=gain, L_from="current", stop_error=1e-300, warn_margin=False)
+                law = Hybrid25D(gain=gain, L_from="current", stop_error=_NEVER, warn_margin=False)
                 step = law(s, s_star, cJq)
     except ServoError:
         lost = state.lost_steps + 1

@@ -698,7 +698,5 @@ def run_replay(opt: ReplayOptions) -> dict:
                 run.outputs.update(replay_plots(run.path))
             except Exception as exc:  # plots must not hide the replay's result
                 summary["plot_error"] = f"{type(exc).__name__}: {exc}"
-        summary["outputs"] = dict(run.outputs)
-        summary["outputs"]["summary"] = str(run.file("summary.json"))
-        run.write_json("summary.json", summary, "summary")
+        run.write_summary(summary)
     return summary

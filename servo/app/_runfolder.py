@@ -118,6 +118,13 @@ class RunFolder:
         tmp.replace(p)
         return p
 
+    def write_summary(self, summary: dict) -> dict:
+        """Attach the outputs written so far to ``summary`` and write ``summary.json`` (atomically)."""
+        summary["outputs"] = dict(self.outputs)
+        summary["outputs"]["summary"] = str(self.file("summary.json"))
+        self.write_json("summary.json", summary, "summary")
+        return summary
+
     def write_toml(self, name: str, obj: dict, key: str | None = None) -> Path:
         p = self.file(name, key)
         p.write_text(tomli_w.dumps(_toml_clean(obj)))

@@ -607,9 +607,7 @@ def run_teach(opt: TeachOptions, log=None) -> dict:
                 run.outputs.update(teach_plots(run.path, reference, planned, scene))
             except Exception as exc:  # plots must not hide the run's result
                 summary["plot_error"] = f"{type(exc).__name__}: {exc}"
-        summary["outputs"] = dict(run.outputs)
-        summary["outputs"]["summary"] = str(run.file("summary.json"))
-        run.write_json("summary.json", summary, "summary")
+        run.write_summary(summary)
     return summary
 
 
