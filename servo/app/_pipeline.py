@@ -75,6 +75,10 @@ SUPPORTED = {
 }
 
 
+#: a level camera looking forward: camera z = robot x, camera x = -robot y, camera y = -robot z
+FORWARD_rTc = ((0.0, 0.0, 1.0, 0.0), (-1.0, 0.0, 0.0, 0.0), (0.0, -1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
 @dataclass(frozen=True)
 class ServoConfig:
     """Everything the servo step needs besides the images (written to ``config.toml``).
@@ -107,7 +111,7 @@ class ServoConfig:
     wheel_speed_max: float = 20.0
     v_max: float = 0.5
     omega_max: float = 1.5
-    rTc: tuple = tuple(map(tuple, np.eye(4)))
+    rTc: tuple = FORWARD_rTc  # camera pose on the robot; default level, forward, at the robot origin
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
@@ -120,6 +124,21 @@ class ServoConfig:
             )
         if not self.dt > 0:
             raise ValueError(f"dt: expected > 0 s, got {self.dt!r}")
+
+    @classmethod
+    def defaults_for(cls, scheme: str = "ibvs", features: str = "dots", **kw) -> "ServoConfig":
+        """The configuration for a scheme and feature kind, with the defaults that kind needs
+        (lines and regions: L* with the desired planes; keypoints: no border weighting, a looser
+        stop (ORB keypoints are ~0.8 px noisy); PBVS: pixels only as a sanity bound). ``kw``
+        override any field."""
+        over: dict = {}
+        if features in ("lines", "regions"):
+            over.update(L_from="desired", min_features=2 if features == "lines" else 1)
+        elif features == "keypoints":
+            over.update(border_px=0.0, stop_px=0.8, min_features=8)
+        if scheme == "pbvs":
+            over.update(stop_px=1.0)
+        return cls(scheme=scheme, features=features, **{**over, **kw})
 
     @property
     def rTc_array(self) -> np.ndarray:

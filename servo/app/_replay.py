@@ -58,7 +58,6 @@ LOG_COLUMNS = [
 
 #: a forward-looking camera at the robot origin (camera z = robot x, camera x = -robot y), used
 #: without ``--config``: ServoConfig's identity mount would make (v, omega) meaningless
-FORWARD_rTc = ((0.0, 0.0, 1.0, 0.0), (-1.0, 0.0, 0.0, 0.0), (0.0, -1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
 
 
 class InputError(ValueError):
@@ -401,14 +400,9 @@ def _bag_dir(path: Path) -> Path | None:
 
 # =========================================================================== configuration
 def default_config(features: str = "dots", scheme: str = "ibvs") -> ServoConfig:
-    """The servo configuration used without ``--config``: ServoConfig's defaults for ``features``
-    and ``scheme``, with a forward-looking camera mount (``FORWARD_rTc``)."""
-    overrides = {}
-    if features in ("lines", "regions"):
-        overrides = {"L_from": "desired", "min_features": 2 if features == "lines" else 1}
-    elif features == "keypoints":
-        overrides = {"border_px": 0.0}
-    return ServoConfig(scheme=scheme, features=features, rTc=FORWARD_rTc, **overrides)
+    """The servo configuration used without ``--config``: ``ServoConfig.defaults_for`` (a
+    forward-looking camera at the robot origin)."""
+    return ServoConfig.defaults_for(scheme, features)
 
 
 def load_replay_config(path) -> tuple[ServoConfig, FeatureModel, dict]:

@@ -352,17 +352,12 @@ class _Interrupted(Exception):
 
 
 def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overrides: dict | None = None) -> ServoConfig:
+    """The servo configuration of a teach run: the scene's robot and camera mount."""
     rb = scene.robot
-    cfg = ServoConfig(scheme=scheme, features=features, dt=dt, wheel_radius=rb.wheel_radius, wheel_base=rb.wheel_base,
-                      wheel_speed_max=rb.wheel_speed_max, v_max=rb.v_max, omega_max=rb.omega_max,
-                      rTc=tuple(map(tuple, scene.rig.rTc)))
-    if features in ("lines", "regions"):
-        cfg = replace(cfg, L_from="desired", min_features=2 if features == "lines" else 1)
-    if features == "keypoints":
-        cfg = replace(cfg, border_px=0.0, stop_px=0.8, min_features=8)
-    if scheme == "pbvs":
-        cfg = replace(cfg, stop_px=1.0)
-    return replace(cfg, **(overrides or {}))
+    return ServoConfig.defaults_for(
+        scheme, features, dt=dt, wheel_radius=rb.wheel_radius, wheel_base=rb.wheel_base,
+        wheel_speed_max=rb.wheel_speed_max, v_max=rb.v_max, omega_max=rb.omega_max,
+        rTc=tuple(map(tuple, scene.rig.rTc)), **(overrides or {}))
 
 
 def run_teach(opt: TeachOptions, log=None) -> dict:
