@@ -18,12 +18,7 @@ COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach"
 
 
 def _load(name: str):
-    try:
-        return importlib.import_module(f"servo.app.cmd_{name}")
-    except ModuleNotFoundError as exc:
-        if exc.name == f"servo.app.cmd_{name}":
-            return None  # command not built yet
-        raise
+    return importlib.import_module(f"servo.app.cmd_{name}")
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:
@@ -36,8 +31,6 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     modules = {}
     for name in COMMANDS:
         mod = _load(name)
-        if mod is None:
-            continue
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
         mod.add_arguments(p)
         modules[name] = mod
