@@ -268,6 +268,7 @@ def command_limits(cfg: ServoConfig):
 
 _NEVER = 1e-300  # the laws' own stop test is unused: convergence is decided on pixels (and pose)
 MIN_KEYPOINTS_OK = 30
+DOT_AREA_RATIO = 1.8  # reference dots without a model: areas within this factor of the median
 NEAR_IDENTITY_H = 2e-3  # |H - I| below which the current and reference views are taken as equal
 ACQUIRE_LINE_OFFSET_PX = 4.0  # sigma of the line offset cost around the predicted pattern [px]
 TRACK_LINE_OFFSET_PX, TRACK_LINE_ANGLE_DEG = 3.0, 2.0  # ... and from frame to frame
@@ -518,6 +519,12 @@ def build_reference(image, camera: Camera, cfg: ServoConfig, model: FeatureModel
     matcher = None
     if kind == "dots":
         meas = measure_dots(image, camera)
+        if model is None and len(meas) > 1:
+            # a dot target's dots look alike: drop blobs of another size (tag cells, disks)
+            area = np.asarray(meas.extra["area_px"], float)
+            med = np.median(area)
+            keep = np.flatnonzero((area > med / DOT_AREA_RATIO) & (area < med * DOT_AREA_RATIO))
+            meas = subset_measurement(meas, keep)
     elif kind == "tags":
         meas = measure_tags(image, camera)
     elif kind == "lines":

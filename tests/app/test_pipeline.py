@@ -95,3 +95,17 @@ def test_config_round_trip():
     back = FeatureModel.from_dict(m.to_dict())
     np.testing.assert_array_equal(np.isnan(back.points_t), np.isnan(m.points_t))
     np.testing.assert_array_equal(np.isnan(back.Z_star), [False, True])
+
+
+def test_reference_dots_without_a_model_are_the_dot_target(setup):
+    """No model (replay without --config): blobs of another size (tag cells, the disk) are dropped."""
+    from scenes import render
+    from servo.app._pipeline import build_reference
+
+    scene, cfg, _ = setup
+    wTc = scene.rig.wTc(scene.goal)
+    ref = build_reference(render(scene, wTc).rgb, scene.camera, ServoConfig(features="dots"))
+    truth = np.array([p["uv_px"] for p in scene.truth(wTc)["points"] if p["id"].startswith("dot")])
+    assert len(ref.measurement) == 4
+    d = np.linalg.norm(ref.measurement.uv_px[:, None] - truth[None], axis=2).min(axis=1)
+    assert d.max() < 0.5
