@@ -112,6 +112,7 @@ class ServoConfig:
     v_max: float = 0.5
     omega_max: float = 1.5
     rTc: tuple = FORWARD_rTc  # camera pose on the robot; default level, forward, at the robot origin
+    ransac_seed: int = 0  # OpenCV RNG seed, set before every step
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
@@ -590,6 +591,10 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
                camera: Camera | None = None) -> tuple[StepResult, StepState]:
     """One control step from one image. Pure in (image, t, reference, cfg, state)."""
     camera = camera or reference.camera
+    # OpenCV's RANSAC draws from a process-wide RNG: reseed it so that a frame's result cannot
+    # depend on what ran before (teach and replay call it in different orders). On the poster
+    # scene's frames the inlier sets came out the same either way (checked); this makes it certain.
+    cv2.setRNGSeed(cfg.ransac_seed)
     meas = _measure(cfg.features, image, camera, reference, state.previous, t)
     ref = reference.measurement
     model = reference.model

@@ -109,3 +109,4 @@ def test_reference_dots_without_a_model_are_the_dot_target(setup):
     assert len(ref.measurement) == 4
     d = np.linalg.norm(ref.measurement.uv_px[:, None] - truth[None], axis=2).min(axis=1)
     assert d.max() < 0.5
+
