@@ -26,7 +26,6 @@ import _common  # noqa: F401  (puts the repo on sys.path)
 from _common import parser, report
 
 import cv2
-import numpy as np
 
 
 def render_frames(n: int):

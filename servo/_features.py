@@ -14,8 +14,8 @@ differences of the real projection under ``exp(eps e_i)``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import ClassVar, Protocol, Sequence
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
 
 import numpy as np
 

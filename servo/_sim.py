@@ -31,8 +31,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -40,7 +39,7 @@ import numpy as np
 
 from vision import Camera, SE3, as_pose, inv_T, make_T, thetau, thetau_to_R
 
-from ._errors import ServoError, SingularInteraction, StabilityWarning
+from ._errors import ServoError, SingularInteraction
 from ._features import FeatureSet, Hybrid25DFeature, LineFeature, MomentFeature, PoseFeature, line_from_points
 from ._laws import IBVS, PBVS, AdaptiveGain, Hybrid25D
 from ._robots import FreeCamera, Unicycle, camera_mount

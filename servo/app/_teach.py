@@ -30,11 +30,10 @@ import cv2
 import numpy as np
 
 from control import DiffDrive, MPCTracker, path_between_poses, tracking_error, unicycle_step, velocity_profile
-from scenes import Dots, Poster, Scene, Tag, render, wTr_of
+from scenes import Dots, Poster, Scene, Tag, render
 from vision import (
     Camera,
     KeypointMatcher,
-    Measurement,
     detect_dots,
     detect_tags,
     inv_T,
@@ -85,7 +84,6 @@ class TeachOptions:
     out: Path
     start: tuple | None = None
     reference_image: np.ndarray | None = None  # RGB uint8; None: rendered at the scene goal
-    reference_path: str | None = None
     scheme: str = "ibvs"
     features: str | None = None
     standoff: float = 0.3  # m
@@ -283,7 +281,6 @@ def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) 
         raise ValueError(f"reference image: found {found} {kind} on the scene's targets (need at least {need})")
     keep = np.array(keep)
     sub = subset_measurement(meas, keep)
-    K = len(keep)
     if pts_w:
         # a common target frame: the fitted plane of the points (z = 0 when coplanar)
         P_w = np.array(pts_w)
@@ -360,7 +357,7 @@ def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overri
         rTc=tuple(map(tuple, scene.rig.rTc)), **(overrides or {}))
 
 
-def run_teach(opt: TeachOptions, log=None) -> dict:
+def run_teach(opt: TeachOptions) -> dict:
     """Run approach + servo; write the run folder; return the summary (see CLI.md ``teach``)."""
     from tqdm import tqdm
 

@@ -52,7 +52,7 @@ def options_from_args(args, out: Path):
         raise UserError(f"--odometry-noise: expected a value in [0, 1), got {args.odometry_noise}")
     if args.max_steps < 1:
         raise UserError(f"--max-steps: expected >= 1, got {args.max_steps}")
-    return TeachOptions(scene=scene, out=out, start=start, reference_image=ref, reference_path=args.reference,
+    return TeachOptions(scene=scene, out=out, start=start, reference_image=ref,
                         scheme=args.scheme, features=args.features, standoff=args.standoff, dt=args.dt,
                         odometry_noise=args.odometry_noise, seed=args.seed, save_frames=args.save_frames,
                         video=not args.no_video, max_servo_steps=args.max_steps, progress=not args.json)

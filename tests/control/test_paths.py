@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from control import (ClothoidPath, DiffDrive, HermitePath, ParametricPath, SplinePath, Unicycle,
+from control import (DiffDrive, ParametricPath, Unicycle,
                      load_path_csv, load_path_toml, path_between_poses, unicycle_step)
 from _cases import clothoid_turn, figure8_path, spline8_path
 

@@ -66,7 +66,6 @@ def test_turning_points_strict_flat_kink_and_boundary():
     # kink at a spline knot: |kappa| of a spline with a corner-like waypoint peaks at the knot
     p = SplinePath([[0, 0], [1, 0], [2, 0.0], [2.2, 0.6], [3, 0.6], [4, 0.6]])
     prof = velocity_profile(p, at_max=1.0, ar_max=1.0)
-    u_knots = p.knots
     ak_nodes = np.abs(prof.kappa)
     i_max = int(np.argmax(ak_nodes))
     assert np.isclose(ak_nodes[i_max], np.abs(p.curvature(p.u_min + np.linspace(0, 1, 20001) * (p.u_max - p.u_min))).max(), rtol=1e-3)

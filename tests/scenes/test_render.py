@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import cv2
 
-from scenes import load_scene, polygon_area_centroid, render, scene_from_dict
-from vision import Camera, inv_T, make_T, rot_x, rot_y, rot_z
+from scenes import load_scene, render, scene_from_dict
+from vision import Camera, inv_T, make_T, rot_z
 
 pytestmark = pytest.mark.render
 
@@ -78,7 +78,6 @@ def test_projected_points_land_on_rendered_features(scene):
     """Dot centroids vs the centroid of the projected disk polygon; checker corners vs projection."""
     dot_err, corner_err, centre_bias = [], [], []
     dots = scene.target("dots")
-    chk = scene.target("chk")
     for wTc in _poses(np.array([3.0, 0.0, 1.25]), n=24):
         out = render(scene, wTc, CAM)
         gray = cv2.cvtColor(out.rgb, cv2.COLOR_RGB2GRAY)

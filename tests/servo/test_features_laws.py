@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -34,7 +33,7 @@ from servo import (
     stability_margin,
     wheel_speeds,
 )
-from vision import Camera, exp_twist, inv_T, make_T, rot_z, thetau_to_R
+from vision import Camera, exp_twist, make_T, rot_z, thetau_to_R
 
 
 def test_point_reference_matrix():
