@@ -41,14 +41,10 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
-from numpy.typing import NDArray
 
-from vision import wrap_angle
+from vision import Mat, Vec, wrap_angle
 
 from ._trajectory import Trajectory
-
-Vec = NDArray[np.float64]
-Mat = NDArray[np.float64]
 
 __all__ = [
     "B_C",

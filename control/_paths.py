@@ -22,11 +22,9 @@ import math
 from typing import Callable, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-Vec = NDArray[np.float64]
-Mat = NDArray[np.float64]
+from vision import Mat, Vec
 
 __all__ = [
     "Path",

@@ -34,11 +34,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from vision import Vec
+
 from ._paths import Path
 from ._robot import DiffDrive
 from ._trajectory import Trajectory
-
-Vec = NDArray[np.float64]
 
 __all__ = ["InfeasibleProfile", "Profile", "velocity_profile", "turning_points"]
 

@@ -16,13 +16,12 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+
+from vision import Vec
 
 from ._mpc import PredictionModel, _TrackerBase, tracking_error
 from ._robot import unicycle_step
 from ._trajectory import Trajectory
-
-Vec = NDArray[np.float64]
 
 __all__ = ["PSOResult", "pso_minimize", "PSOTracker"]
 

@@ -22,10 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-Vec = NDArray[np.float64]
-Mat = NDArray[np.float64]
+from vision import Mat, Vec
 
 __all__ = ["unicycle_step", "Unicycle", "DiffDrive", "unicycle_jacobian"]
 

@@ -7,15 +7,13 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+
+from vision import Mat, Vec
 
 from ._mpc import MPCTracker, QPTracker, tracking_error
 from ._pso import PSOTracker
 from ._robot import DiffDrive, Unicycle
 from ._trajectory import Trajectory
-
-Vec = NDArray[np.float64]
-Mat = NDArray[np.float64]
 
 __all__ = ["Tracker", "TrackResult", "track", "make_tracker", "TRACKERS"]
 

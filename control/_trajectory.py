@@ -12,13 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-from ._io import read_csv_columns
+from vision import Mat, Vec
 
-Vec = NDArray[np.float64]
-Mat = NDArray[np.float64]
+from ._io import read_csv_columns
 
 __all__ = ["Trajectory", "figure8", "circle", "builtin_trajectory", "trajectory_from_samples", "load_trajectory_csv", "BUILTIN_TRAJECTORIES"]
 

@@ -20,6 +20,7 @@ Field-of-view policy (stated, and logged per step as ``status``):
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass, replace
@@ -259,12 +260,26 @@ class StepResult:
 
 
 # --------------------------------------------------------------------------- helpers
-def command_limits(cfg: ServoConfig):
-    """(limits, W): |W @ (v, omega)| <= limits for wheels, v_max and omega_max."""
-    r, b = cfg.wheel_radius, cfg.wheel_base
+@functools.lru_cache(maxsize=8)
+def _robot_jacobian(rTc: tuple) -> np.ndarray:
+    """cJq (6, 2) of the mount, computed once per mount (it is constant; the step runs every frame)."""
+    J = unicycle_jacobian(np.array(rTc, float))
+    J.setflags(write=False)
+    return J
+
+
+@functools.lru_cache(maxsize=8)
+def _limits(r: float, b: float, wheel_max: float, v_max: float, omega_max: float):
     W = np.array([[1 / r, b / (2 * r)], [1 / r, -b / (2 * r)], [1.0, 0.0], [0.0, 1.0]])
-    lim = np.array([cfg.wheel_speed_max, cfg.wheel_speed_max, cfg.v_max, cfg.omega_max])
+    lim = np.array([wheel_max, wheel_max, v_max, omega_max])
+    W.setflags(write=False)
+    lim.setflags(write=False)
     return lim, W
+
+
+def command_limits(cfg: ServoConfig):
+    """(limits, W): |W @ (v, omega)| <= limits for wheels, v_max and omega_max (read-only, cached)."""
+    return _limits(cfg.wheel_radius, cfg.wheel_base, cfg.wheel_speed_max, cfg.v_max, cfg.omega_max)
 
 
 _NEVER = 1e-300  # the laws' own stop test is unused: convergence is decided on pixels (and pose)
@@ -602,7 +617,7 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
     pred = predict_uv(ref, meas if meas.n_valid else state.previous)
     n_valid = meas.n_valid
     rTc = cfg.rTc_array
-    cJq = unicycle_jacobian(rTc)
+    cJq = _robot_jacobian(tuple(map(tuple, rTc)))
     err_px = meas.error_px(ref)
     min_needed = min(cfg.min_features, K)
     if cfg.features == "keypoints":

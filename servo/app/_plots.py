@@ -21,6 +21,13 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: Path, out: dict, key: str) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    out[key] = str(path)
+
+
 def _phase_spans(ax, t, phase):
     """Shade the servo phase."""
     servo = phase == "servo"
@@ -64,10 +71,7 @@ def teach_plots(run_dir, reference=None, planned=None, scene=None) -> dict:
     ax.set_title("robot path (top view)")
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    out["plot_path"] = str(run_dir / "path.png")
-    fig.savefig(out["plot_path"], dpi=110)
-    plt.close(fig)
+    _save(plt, fig, run_dir / "path.png", out, "plot_path")
     # -------------------------------------------------- error and margin
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.2), sharex=True)
     err = log["feature_error_px"]
@@ -84,10 +88,7 @@ def teach_plots(run_dir, reference=None, planned=None, scene=None) -> dict:
     a2.grid(alpha=0.3)
     _phase_spans(a2, t, phase)
     a1.set_title("servo error (log scale) and margin λmin(sym(L L̂⁺)); servo phase shaded")
-    fig.tight_layout()
-    out["plot_error"] = str(run_dir / "error.png")
-    fig.savefig(out["plot_error"], dpi=110)
-    plt.close(fig)
+    _save(plt, fig, run_dir / "error.png", out, "plot_error")
     # -------------------------------------------------- commands
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 4.6), sharex=True)
     a1.plot(t, log["v"], color="tab:blue")
@@ -99,10 +100,7 @@ def teach_plots(run_dir, reference=None, planned=None, scene=None) -> dict:
         a.grid(alpha=0.3)
         _phase_spans(a, t, phase)
     a1.set_title("commands")
-    fig.tight_layout()
-    out["plot_commands"] = str(run_dir / "commands.png")
-    fig.savefig(out["plot_commands"], dpi=110)
-    plt.close(fig)
+    _save(plt, fig, run_dir / "commands.png", out, "plot_commands")
     # -------------------------------------------------- image-plane trajectories
     fpath = run_dir / "features.csv"
     if fpath.is_file():
@@ -127,10 +125,7 @@ def teach_plots(run_dir, reference=None, planned=None, scene=None) -> dict:
             ax.set_ylabel("v [px]")
             ax.set_title("image-plane trajectories (o start, x desired)")
             ax.grid(alpha=0.3)
-            fig.tight_layout()
-            out["plot_features"] = str(run_dir / "features.png")
-            fig.savefig(out["plot_features"], dpi=110)
-            plt.close(fig)
+            _save(plt, fig, run_dir / "features.png", out, "plot_features")
     return out
 
 

@@ -33,9 +33,13 @@ class CsvLog:
         self.rows = 0
 
     def write(self, row: dict) -> None:
-        self._w.writerow([_cell(row.get(c)) for c in self.columns])
+        self.write_many([row])
+
+    def write_many(self, rows: list[dict]) -> None:
+        """Several rows (one step's), flushed once."""
+        self._w.writerows([_cell(r.get(c)) for c in self.columns] for r in rows)
         self._f.flush()
-        self.rows += 1
+        self.rows += len(rows)
 
     def close(self) -> None:
         if not self._f.closed:

@@ -538,11 +538,10 @@ def run_teach(opt: TeachOptions) -> dict:
                 cv2.imwrite(str(frames_dir / f"frame_{j:06d}.png"), frame.bgr)
             res, state = servo_step(frame.rgb, t, reference, cfg, state)
             last = {"res": res}
-            rm = reference.measurement
-            for i, fid in enumerate(res.measurement.ids[:200]):
-                uv = res.measurement.uv_px[i]
-                flog.write({"step": step, "t": t, "id": fid, "u": uv[0], "v": uv[1], "valid": bool(res.measurement.valid[i]),
-                            "u_ref": rm.uv_px[i, 0], "v_ref": rm.uv_px[i, 1]})
+            rm, m = reference.measurement, res.measurement
+            flog.write_many([{"step": step, "t": t, "id": fid, "u": m.uv_px[i, 0], "v": m.uv_px[i, 1],
+                              "valid": bool(m.valid[i]), "u_ref": rm.uv_px[i, 0], "v_ref": rm.uv_px[i, 1]}
+                             for i, fid in enumerate(m.ids[:200])])
             _log_row(logf, step, t, "servo", q_true, q_est, res.v, res.omega, res, res.saturation, math.nan, math.nan, False)
             if video is not None:
                 video.write(annotate(frame.bgr, measurement=res.measurement, reference=reference.measurement,

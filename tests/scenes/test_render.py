@@ -179,7 +179,7 @@ def test_memory_flat_and_two_scenes_alternate(scene):
             assert np.array_equal(out.rgb, ref_b)
     growth = _rss_mb() - rss0
     print(f"RSS growth over 200 renders: {growth:.1f} MB")
-    assert growth < 15.0
+    assert growth < 5.0  # measured 0.1-1 MB
     # and the second scene is still geometrically right: its tag corners at the truth
     gray = cv2.cvtColor(render(other, wTc_b, other.camera).rgb, cv2.COLOR_RGB2GRAY)
     det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11))
