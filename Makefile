@@ -1,12 +1,19 @@
-# Two entry points: `make demo` and `make test`. Each creates .venv and installs the project
-# (with its test extras) when missing or when pyproject.toml changed.
-PYTHON ?= $(shell command -v python3.11 || command -v python3)
-VENV   := .venv
-BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
+# Two entry points: `make demo` and `make test`. Each creates the environment when missing or
+# when pyproject.toml / constraints.txt changed. `make test` runs the suite on Python 3.11 (.venv)
+# and on Python 3.13 (.venv-3.13) when that interpreter is on the machine (CI requires it).
+PYTHON    ?= $(shell command -v python3.11 || command -v python3)
+# pyenv's shim for python3.13 fails unless that version is selected: ask pyenv for the real path.
+PYENV313  := $(shell pyenv versions --bare 2>/dev/null | grep -E '^3\.13' | tail -1)
+PYTHON313 ?= $(shell if [ -n "$(PYENV313)" ]; then PYENV_VERSION=$(PYENV313) pyenv which python3.13; \
+               else p=$$(command -v python3.13) && $$p -c '' 2>/dev/null && echo $$p; fi)
+VENV      := .venv
+VENV313   := .venv-3.13
+BIN       := $(VENV)/bin
+STAMP     := $(VENV)/.installed
+STAMP313  := $(VENV313)/.installed
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test bench sysdeps clean
+.PHONY: demo test test311 test313 lint bench bench-peers sysdeps clean
 
 # Mesa's EGL software renderer: present on these machines; installed if missing (needs root).
 sysdeps:
@@ -16,15 +23,42 @@ sysdeps:
 	  else echo "warning: Mesa EGL missing and not root: rendering tests will skip"; fi; \
 	fi
 
-$(STAMP): pyproject.toml
+# The installs use constraints.txt: the versions CI tests (ranges in pyproject.toml admit more).
+$(STAMP): pyproject.toml constraints.txt
 	@$(MAKE) --no-print-directory sysdeps
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,lint]'
 	@touch $(STAMP)
 
-test: $(STAMP)
+$(STAMP313): pyproject.toml constraints.txt
+	@$(MAKE) --no-print-directory sysdeps
+	@test -x $(VENV313)/bin/python || $(PYTHON313) -m venv $(VENV313)
+	$(VENV313)/bin/python -m pip install -q --upgrade pip
+	$(VENV313)/bin/python -m pip install -q -c constraints.txt -e '.[test]'
+	@touch $(STAMP313)
+
+test: test311 test313
+
+test311: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+test313:
+	@if [ -z "$(PYTHON313)" ]; then \
+	  if [ "$$CI" = true ]; then echo "CI=true but no python3.13 on this machine" >&2; exit 1; fi; \
+	  echo "python3.13 not found: the 3.13 run is skipped (CI requires it)"; \
+	else $(MAKE) --no-print-directory $(STAMP313) && $(VENV313)/bin/python -m pytest -q; fi
+
+# The lint and type gate (.ci/run runs it before the tests). mypy reads a staging tree of links
+# build/typecheck/vservo/{vision,servo,control,scenes} -> the top-level folders, because the
+# vservo.* names exist only through setuptools' package-dir mapping.
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	@rm -rf build/typecheck && mkdir -p build/typecheck/vservo
+	@touch build/typecheck/vservo/__init__.py
+	@for d in vision servo control scenes; do ln -s ../../../$$d build/typecheck/vservo/$$d; done
+	cd build/typecheck && ../../$(BIN)/mypy --config-file ../../pyproject.toml -p vservo
 
 demo: $(STAMP)
 	$(BIN)/vservo demo
@@ -38,4 +72,4 @@ bench: $(STAMP)
 	$(BIN)/python bench/replay.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .hypothesis
+	rm -rf $(VENV) $(VENV313) runs build .pytest_cache .hypothesis .mypy_cache .ruff_cache

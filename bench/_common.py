@@ -32,7 +32,9 @@ def median_time(fn, repeat: int, warmup: int = 3) -> tuple[float, list[float]]:
     return statistics.median(times), times
 
 
-def report(title: str, rows: list[dict], columns: list[tuple[str, str]], json_path: str | None, extra: dict | None = None) -> None:
+def report(
+    title: str, rows: list[dict], columns: list[tuple[str, str]], json_path: str | None, extra: dict | None = None
+) -> None:
     """Print ``rows`` as a table (columns = [(key, header)]) and optionally write JSON."""
     print(f"\n{title}")
     widths = [max(len(h), *(len(_fmt(r.get(k))) for r in rows)) for k, h in columns]
@@ -41,8 +43,13 @@ def report(title: str, rows: list[dict], columns: list[tuple[str, str]], json_pa
     for r in rows:
         print("  ".join(_fmt(r.get(k)).ljust(w) for (k, _), w in zip(columns, widths)))
     if json_path:
-        doc = {"benchmark": title, "machine": platform.platform(), "python": platform.python_version(),
-               "rows": rows, **(extra or {})}
+        doc = {
+            "benchmark": title,
+            "machine": platform.platform(),
+            "python": platform.python_version(),
+            "rows": rows,
+            **(extra or {}),
+        }
         text = json.dumps(doc, indent=2)
         if json_path == "-":
             print(text)

@@ -23,13 +23,12 @@ import time
 from pathlib import Path
 
 import _common  # noqa: F401  (puts the repo on sys.path)
-from _common import parser, report
-
 import cv2
+from _common import parser, report
 
 
 def render_frames(n: int):
-    from scenes import load_scene, render
+    from vservo.scenes import load_scene, render
 
     scene = load_scene("default")
     gx, gy, gphi = scene.goal
@@ -45,7 +44,7 @@ def render_frames(n: int):
 
 
 def case_setup(scene, ref_rgb, features):
-    from servo.app._teach import reference_from_scene, servo_config_for
+    from vservo.servo.app._teach import reference_from_scene, servo_config_for
 
     cfg = servo_config_for(scene, "ibvs", features, 0.05)
     reference, _, _ = reference_from_scene(ref_rgb, scene.camera, scene, cfg)
@@ -54,8 +53,8 @@ def case_setup(scene, ref_rgb, features):
 
 def loop(frames, reference, cfg, camera, video_path=None, log_path=None):
     """The replay loop on decoded frames; returns (wall time [s], statuses)."""
-    from servo.app._replay import LOG_COLUMNS, Frame, _annotated, _row, replay_frames
-    from servo.app._runfolder import CsvLog, VideoOut
+    from vservo.servo.app._replay import LOG_COLUMNS, Frame, _annotated, _row, replay_frames
+    from vservo.servo.app._runfolder import CsvLog, VideoOut
 
     fr = [Frame(i, f"{i}", i * cfg.dt, img) for i, img in enumerate(frames)]
     logf = CsvLog(log_path, LOG_COLUMNS)
@@ -76,8 +75,8 @@ def loop(frames, reference, cfg, camera, video_path=None, log_path=None):
 
 def stage_times(frames, reference, cfg, camera, tmp: Path):
     """Per-frame medians [ms] of the stages."""
-    from servo.app._draw import annotate
-    from servo.app._pipeline import StepState, _measure, servo_step
+    from vservo.servo.app._draw import annotate
+    from vservo.servo.app._pipeline import StepState, _measure, servo_step
 
     step, meas, ann, enc = [], [], [], []
     state = StepState()
@@ -95,8 +94,14 @@ def stage_times(frames, reference, cfg, camera, tmp: Path):
     for img, res in zip(frames, results):
         bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
         t0 = time.perf_counter()
-        out = annotate(bgr, measurement=res.measurement, reference=reference.measurement,
-                       predicted_uv_px=res.predicted_uv_px, status=res.status, lines=["a", "b", "c", "d"])
+        out = annotate(
+            bgr,
+            measurement=res.measurement,
+            reference=reference.measurement,
+            predicted_uv_px=res.predicted_uv_px,
+            status=res.status,
+            lines=["a", "b", "c", "d"],
+        )
         ann.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         vw.write(out)
@@ -125,8 +130,8 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=60, help="rendered frames per case (default 60)")
     args = p.parse_args()
     repeat = args.repeat or 5
-    from servo.app._replay import ReplayOptions, run_replay
-    from vision import save_camera
+    from vservo.servo.app._replay import ReplayOptions, run_replay
+    from vservo.vision import save_camera
 
     scene, ref_rgb, frames = render_frames(args.frames)
     camera = scene.camera
@@ -144,38 +149,83 @@ def main() -> None:
             cfg, reference = case_setup(scene, ref_rgb, features)
             stages = stage_times(frames, reference, cfg, camera, tmp)
             # a config.toml for the end-to-end replay
-            from servo.app._runfolder import RunFolder
+            from vservo.servo.app._runfolder import RunFolder
 
-            RunFolder(tmp).write_toml(f"config_{features}.toml",
-                                      {"servo": cfg.to_dict(), "model": reference.model.to_dict()})
+            RunFolder(tmp).write_toml(
+                f"config_{features}.toml", {"servo": cfg.to_dict(), "model": reference.model.to_dict()}
+            )
             for with_video in (False, True):
                 times, statuses = [], []
                 for r in range(repeat + 1):
-                    dt, statuses = loop(frames, reference, cfg, camera, tmp / "v.mp4" if with_video else None,
-                                        tmp / "log.csv")
+                    dt, statuses = loop(
+                        frames, reference, cfg, camera, tmp / "v.mp4" if with_video else None, tmp / "log.csv"
+                    )
                     if r:  # the first is a warm-up
                         times.append(dt)
                 t = statistics.median(times)
                 ok = sum(s == "ok" for s in statuses)
-                rows.append({"features": features, "input": "memory", "video": "yes" if with_video else "no",
-                             "fps": len(frames) / t, "ms_per_frame": 1e3 * t / len(frames),
-                             "ok": f"{ok}/{len(frames)}", **stages, "decode_ms": None})
+                rows.append(
+                    {
+                        "features": features,
+                        "input": "memory",
+                        "video": "yes" if with_video else "no",
+                        "fps": len(frames) / t,
+                        "ms_per_frame": 1e3 * t / len(frames),
+                        "ok": f"{ok}/{len(frames)}",
+                        **stages,
+                        "decode_ms": None,
+                    }
+                )
                 e2e = []
                 for r in range(max(2, repeat // 2) + 1):
-                    s = run_replay(ReplayOptions(tmp / "in.mp4", tmp / "reference.png", tmp / f"out{r}",
-                                                 tmp / "camera.yaml", tmp / f"config_{features}.toml",
-                                                 video=with_video, plots=False, progress=False))
+                    s = run_replay(
+                        ReplayOptions(
+                            tmp / "in.mp4",
+                            tmp / "reference.png",
+                            tmp / f"out{r}",
+                            tmp / "camera.yaml",
+                            tmp / f"config_{features}.toml",
+                            video=with_video,
+                            plots=False,
+                            progress=False,
+                        )
+                    )
                     if r:
                         e2e.append(s)
                 fps = statistics.median(s["fps"] for s in e2e)
-                rows.append({"features": features, "input": "mp4", "video": "yes" if with_video else "no",
-                             "fps": fps, "ms_per_frame": 1e3 / fps, "ok": f"{e2e[0]['frames_ok']}/{e2e[0]['frames']}",
-                             **stages, "decode_ms": dec})
-    cols = [("features", "features"), ("input", "input"), ("video", "video"), ("fps", "frames/s"),
-            ("ms_per_frame", "ms/frame"), ("ok", "ok"), ("step_ms", "servo_step ms"), ("measure_ms", "measure ms"),
-            ("annotate_ms", "annotate ms"), ("video_write_ms", "mp4v write ms"), ("decode_ms", "mp4 decode ms")]
-    report(f"replay throughput, 640x480, {args.frames} frames, median of {repeat} (target >= 200 frames/s: dots, "
-           "no video)", rows, cols, args.json, {"frames": args.frames, "repeat": repeat})
+                rows.append(
+                    {
+                        "features": features,
+                        "input": "mp4",
+                        "video": "yes" if with_video else "no",
+                        "fps": fps,
+                        "ms_per_frame": 1e3 / fps,
+                        "ok": f"{e2e[0]['frames_ok']}/{e2e[0]['frames']}",
+                        **stages,
+                        "decode_ms": dec,
+                    }
+                )
+    cols = [
+        ("features", "features"),
+        ("input", "input"),
+        ("video", "video"),
+        ("fps", "frames/s"),
+        ("ms_per_frame", "ms/frame"),
+        ("ok", "ok"),
+        ("step_ms", "servo_step ms"),
+        ("measure_ms", "measure ms"),
+        ("annotate_ms", "annotate ms"),
+        ("video_write_ms", "mp4v write ms"),
+        ("decode_ms", "mp4 decode ms"),
+    ]
+    report(
+        f"replay throughput, 640x480, {args.frames} frames, median of {repeat} (target >= 200 frames/s: dots, "
+        "no video)",
+        rows,
+        cols,
+        args.json,
+        {"frames": args.frames, "repeat": repeat},
+    )
 
 
 if __name__ == "__main__":

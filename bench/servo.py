@@ -21,7 +21,6 @@ import platform
 import sys
 import time
 import warnings
-
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +30,7 @@ _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
 
-from servo import IBVS, FastPointIBVS, FeatureSet  # noqa: E402
+from vservo.servo import IBVS, FastPointIBVS, FeatureSet  # noqa: E402
 
 TARGET_US = 20.0
 
@@ -63,8 +62,14 @@ def median_us(fn, repeat: int, batch: int = 50) -> tuple[float, float]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200, help="timed batches of 50 steps (default 200)")
-    ap.add_argument("--json", nargs="?", const="-", default=None, metavar="PATH",
-                    help="write JSON (to PATH, or stdout when no PATH is given)")
+    ap.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        default=None,
+        metavar="PATH",
+        help="write JSON (to PATH, or stdout when no PATH is given)",
+    )
     args = ap.parse_args(argv)
 
     rng = np.random.default_rng(0)
@@ -107,13 +112,24 @@ def main(argv=None) -> int:
     print(f"servo control step, 4 points, 6 DOF ({platform.python_version()}, numpy {np.__version__})", file=out_stream)
     print(f"{'implementation':<16}{'median µs':>11}{'p90 µs':>10}{'× naive':>10}", file=out_stream)
     for r in rows:
-        print(f"{r['name']:<16}{r['median_us']:>11.2f}{r['p90_us']:>10.2f}{r['speedup_vs_naive']:>10.1f}", file=out_stream)
+        print(
+            f"{r['name']:<16}{r['median_us']:>11.2f}{r['p90_us']:>10.2f}{r['speedup_vs_naive']:>10.1f}", file=out_stream
+        )
     fast_med = rows[0]["median_us"]
-    print(f"target fast/current <= {TARGET_US:.0f} µs: {'met' if fast_med <= TARGET_US else 'NOT met'} ({fast_med:.2f} µs)",
-          file=out_stream)
+    print(
+        f"target fast/current <= {TARGET_US:.0f} µs: {'met' if fast_med <= TARGET_US else 'NOT met'} ({fast_med:.2f} µs)",
+        file=out_stream,
+    )
     if args.json is not None:
-        doc = {"benchmark": "servo_step_4points_6dof", "unit": "us", "target_us": TARGET_US,
-               "target_met": fast_med <= TARGET_US, "rows": rows, "repeat": args.repeat, "batch": 50}
+        doc = {
+            "benchmark": "servo_step_4points_6dof",
+            "unit": "us",
+            "target_us": TARGET_US,
+            "target_met": fast_med <= TARGET_US,
+            "rows": rows,
+            "repeat": args.repeat,
+            "batch": 50,
+        }
         text = json.dumps(doc, indent=2)
         if args.json == "-":
             print(text)

@@ -16,9 +16,9 @@ def main() -> None:
     args = parser(__doc__).parse_args()
     import numpy as np
 
-    from scenes import load_scene, render
-    from servo.app._pipeline import StepState, servo_step
-    from servo.app._teach import _unicycle, reference_from_scene, servo_config_for
+    from vservo.scenes import load_scene, render
+    from vservo.servo.app._pipeline import StepState, servo_step
+    from vservo.servo.app._teach import _unicycle, reference_from_scene, servo_config_for
 
     scene = load_scene("default")
     n = args.repeat or 120
@@ -43,12 +43,30 @@ def main() -> None:
                 t_step.append(t2 - t1)
                 t_total.append(t3 - t0)
         med = statistics.median(t_total)
-        rows.append({"features": features, "render_ms": statistics.median(t_render) * 1e3,
-                     "servo_step_ms": statistics.median(t_step) * 1e3, "loop_ms": med * 1e3, "loop_hz": 1.0 / med,
-                     "steps": len(t_total)})
-    report("teach closed loop, servo phase, 640x480 (medians)", rows,
-           [("features", "features"), ("render_ms", "render ms"), ("servo_step_ms", "servo_step ms"),
-            ("loop_ms", "loop ms"), ("loop_hz", "loop Hz"), ("steps", "steps")], args.json, {"target_hz": 30})
+        rows.append(
+            {
+                "features": features,
+                "render_ms": statistics.median(t_render) * 1e3,
+                "servo_step_ms": statistics.median(t_step) * 1e3,
+                "loop_ms": med * 1e3,
+                "loop_hz": 1.0 / med,
+                "steps": len(t_total),
+            }
+        )
+    report(
+        "teach closed loop, servo phase, 640x480 (medians)",
+        rows,
+        [
+            ("features", "features"),
+            ("render_ms", "render ms"),
+            ("servo_step_ms", "servo_step ms"),
+            ("loop_ms", "loop ms"),
+            ("loop_hz", "loop Hz"),
+            ("steps", "steps"),
+        ],
+        args.json,
+        {"target_hz": 30},
+    )
 
 
 if __name__ == "__main__":

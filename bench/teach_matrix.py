@@ -16,12 +16,20 @@ from _common import parser, report
 
 def run_one(args):
     name, scene_name, scheme, features, start, k = args
-    from scenes import load_scene
-    from servo.app._teach import TeachOptions, TeachError, run_teach
+    from vservo.scenes import load_scene
+    from vservo.servo.app._teach import TeachError, TeachOptions, run_teach
 
     out = tempfile.mkdtemp(prefix=f"vservo-{name}-{k}-")
-    opt = TeachOptions(scene=load_scene(scene_name), out=out, start=(start[0], start[1], math.radians(start[2])),
-                       scheme=scheme, features=features, video=False, plots=False, progress=False)
+    opt = TeachOptions(
+        scene=load_scene(scene_name),
+        out=out,
+        start=(start[0], start[1], math.radians(start[2])),
+        scheme=scheme,
+        features=features,
+        video=False,
+        plots=False,
+        progress=False,
+    )
     try:
         s = run_teach(opt)
     except TeachError:
@@ -29,10 +37,18 @@ def run_one(args):
         from pathlib import Path
 
         s = json.loads((Path(out) / "summary.json").read_text())
-    return {"row": name, "scene": scene_name, "start": f"{start[0]},{start[1]},{start[2]:.0f}",
-            "converged": s["converged"], "steps": s["steps"], "position_mm": s["final_position_error_m"] * 1e3,
-            "heading_deg": s["final_heading_error_deg"], "feature_px": s["final_feature_error_px"],
-            "reason": s["reason"], "wall_s": s["wall_time_s"]}
+    return {
+        "row": name,
+        "scene": scene_name,
+        "start": f"{start[0]},{start[1]},{start[2]:.0f}",
+        "converged": s["converged"],
+        "steps": s["steps"],
+        "position_mm": s["final_position_error_m"] * 1e3,
+        "heading_deg": s["final_heading_error_deg"],
+        "feature_px": s["final_feature_error_px"],
+        "reason": s["reason"],
+        "wall_s": s["wall_time_s"],
+    }
 
 
 def main() -> None:
@@ -40,7 +56,7 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--rows", help="comma-separated row names (default: all)")
     args = p.parse_args()
-    from servo.app._scenarios import MATRIX, STARTS
+    from vservo.servo.app._scenarios import MATRIX, STARTS
 
     rows = [r for r in MATRIX if not args.rows or r[0] in args.rows.split(",")]
     jobs = [(n, sc, sch, f, st, k) for (n, sc, sch, f) in rows for k, st in enumerate(STARTS[sc])]
@@ -49,10 +65,22 @@ def main() -> None:
             results = pool.map(run_one, jobs)
     else:
         results = [run_one(j) for j in jobs]
-    report("teach scenario matrix (640x480, dt 0.05 s, odometry noise 1 %, seed 0)", results,
-           [("row", "row"), ("start", "start"), ("converged", "conv"), ("steps", "steps"),
-            ("position_mm", "pos mm"), ("heading_deg", "head deg"), ("feature_px", "feat px"),
-            ("wall_s", "wall s"), ("reason", "reason")], args.json)
+    report(
+        "teach scenario matrix (640x480, dt 0.05 s, odometry noise 1 %, seed 0)",
+        results,
+        [
+            ("row", "row"),
+            ("start", "start"),
+            ("converged", "conv"),
+            ("steps", "steps"),
+            ("position_mm", "pos mm"),
+            ("heading_deg", "head deg"),
+            ("feature_px", "feat px"),
+            ("wall_s", "wall s"),
+            ("reason", "reason"),
+        ],
+        args.json,
+    )
 
 
 if __name__ == "__main__":

@@ -19,15 +19,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import vision as V  # noqa: E402
+import vservo.vision as V  # noqa: E402
 
-TARGETS_MS = {"dots": 2.0, "tags": 5.0, "lines": 10.0, "regions": None, "orb+match": 15.0, "klt": 2.0,
-              "pnp_tag": None}
+TARGETS_MS = {"dots": 2.0, "tags": 5.0, "lines": 10.0, "regions": None, "orb+match": 15.0, "klt": 2.0, "pnp_tag": None}
 
 
 def _frames():
     try:
-        from scenes import gl_available, load_scene, render
+        from vservo.scenes import gl_available, load_scene, render
 
         ok, why = gl_available()
         if not ok:
@@ -48,8 +47,10 @@ def _frames():
         sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "vision"))
         from _synth import CAM, ellipses, tag_image, texture
 
-        img = np.minimum(ellipses([[100, 100], [200, 100], [200, 200], [100, 200]], (6, 6)),
-                         tag_image(np.array([[350, 120], [520, 130], [515, 300], [345, 290]], float)))
+        img = np.minimum(
+            ellipses([[100, 100], [200, 100], [200, 200], [100, 200]], (6, 6)),
+            tag_image(np.array([[350, 120], [520, 130], [515, 300], [345, 290]], float)),
+        )
         img = np.dstack([img] * 3)
         ref = texture(np.random.default_rng(0))
         G = np.array([[0.97, 0.03, 8], [-0.02, 0.98, 4], [0, 0, 1.0]])
@@ -99,11 +100,19 @@ def main(argv=None) -> int:
     for name, fn in benches.items():
         ms = _median_ms(fn, args.repeat)
         tgt = TARGETS_MS.get(name)
-        rows.append({"extractor": name, "median_ms": ms, "target_ms": tgt,
-                     "ok": None if tgt is None else bool(ms <= tgt)})
+        rows.append(
+            {"extractor": name, "median_ms": ms, "target_ms": tgt, "ok": None if tgt is None else bool(ms <= tgt)}
+        )
     n_klt = len(seeds)
-    out = {"source": source, "width": int(img.shape[1]), "height": int(img.shape[0]), "repeat": args.repeat,
-           "klt_points": n_klt, "orb_reference_keypoints": len(km), "results": rows}
+    out = {
+        "source": source,
+        "width": int(img.shape[1]),
+        "height": int(img.shape[0]),
+        "repeat": args.repeat,
+        "klt_points": n_klt,
+        "orb_reference_keypoints": len(km),
+        "results": rows,
+    }
     if args.json:
         print(json.dumps(out, indent=2))
     else:

@@ -41,8 +41,11 @@ def read_csv_columns(file, required: tuple[str, ...], optional: tuple[str, ...] 
         text = f.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise ValueError(f"{f}: cannot read file ({exc.strerror or exc})") from None
-    numbered = [(i, line) for i, line in enumerate(text.splitlines(), start=1)
-                if line.strip() and not line.lstrip().startswith("#")]
+    numbered = [
+        (i, line)
+        for i, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
     rows = list(csv.reader(line for _, line in numbered))
     lineno = [i for i, _ in numbered]
     if not rows:
@@ -53,7 +56,7 @@ def read_csv_columns(file, required: tuple[str, ...], optional: tuple[str, ...] 
         raise ValueError(f"{f}: missing column {missing[0]!r} in header {rows[0]!r} (expected {', '.join(required)})")
     want = [c for c in (*required, *optional) if c in header]
     idx = {c: header.index(c) for c in want}
-    data = {c: [] for c in want}
+    data: dict[str, list] = {c: [] for c in want}
     for r, row in zip(lineno[1:], rows[1:]):
         for c in want:
             j = idx[c]
@@ -98,13 +101,17 @@ def load_path_csv(file, bc_type="natural") -> SplinePath:
         bad = np.flatnonzero(~(np.diff(u) > 0))
         if bad.size:
             r = cols["_line"][bad[0] + 1]
-            raise ValueError(f"{file}: row {r}, column 'u': expected strictly increasing values, got {u[bad[0] + 1]!r} after {u[bad[0]]!r}")
+            raise ValueError(
+                f"{file}: row {r}, column 'u': expected strictly increasing values, got {u[bad[0] + 1]!r} after {u[bad[0]]!r}"
+            )
         return SplinePath(P, u=u, bc_type=bc_type)
     chord = np.hypot(*np.diff(P, axis=0).T)
     bad = np.flatnonzero(chord <= 1e-12)
     if bad.size:
         r = cols["_line"][bad[0] + 1]
-        raise ValueError(f"{file}: row {r}, columns 'x','y': point repeats the previous row (chord-length parameter needs distinct points)")
+        raise ValueError(
+            f"{file}: row {r}, columns 'x','y': point repeats the previous row (chord-length parameter needs distinct points)"
+        )
     return SplinePath(P, bc_type=bc_type)
 
 

@@ -38,11 +38,12 @@ command is then an error evaluation and a 2x3 product.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from vision import Mat, Vec, wrap_angle
+from vservo.vision import Mat, Vec, wrap_angle
 
 from ._trajectory import Trajectory
 
@@ -244,7 +245,9 @@ class MPCTracker(_TrackerBase):
 
     name = "mpc"
 
-    def __init__(self, trajectory: Trajectory, horizon: int = 4, Q=(1.0, 40.0, 0.1), R=1e-3, Ar=0.65, precompute: bool = True):
+    def __init__(
+        self, trajectory: Trajectory, horizon: int = 4, Q=(1.0, 40.0, 0.1), R=1e-3, Ar=0.65, precompute: bool = True
+    ):
         super().__init__(trajectory)
         self.model = PredictionModel(trajectory, horizon, Q, R, Ar)
         self.precompute = bool(precompute)
@@ -308,9 +311,20 @@ class QPTracker(_TrackerBase):
 
     name = "qp"
 
-    def __init__(self, trajectory: Trajectory, horizon: int = 4, Q=(1.0, 40.0, 0.1), R=1e-3, Ar=0.65,
-                 v_max: float = 1.0, omega_max: float = 15.0, a_max: float = np.inf, alpha_max: float = np.inf,
-                 eps: float = 1e-8, max_iter: int = 4000):
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        horizon: int = 4,
+        Q=(1.0, 40.0, 0.1),
+        R=1e-3,
+        Ar=0.65,
+        v_max: float = 1.0,
+        omega_max: float = 15.0,
+        a_max: float = np.inf,
+        alpha_max: float = np.inf,
+        eps: float = 1e-8,
+        max_iter: int = 4000,
+    ):
         import osqp
 
         super().__init__(trajectory)
@@ -327,11 +341,18 @@ class QPTracker(_TrackerBase):
         r_, c_ = np.nonzero(np.tril(np.ones((nU, nU))))
         self._prow, self._pcol = c_, r_  # P[prow, pcol] with prow <= pcol, column-major order
         self._osqp = osqp
-        self._settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
-                              max_iter=max_iter, check_termination=10)
-        self._solver = None
+        self._settings = dict(
+            verbose=False,
+            eps_abs=eps,
+            eps_rel=eps,
+            polishing=False,
+            warm_starting=True,
+            max_iter=max_iter,
+            check_termination=10,
+        )
+        self._solver: Any = None
         self._prev_u = None
-        self._prev_U = None
+        self._prev_U: np.ndarray | None = None
         self.status = ""
         self.iterations = 0
 
@@ -382,6 +403,7 @@ class QPTracker(_TrackerBase):
             if self._prev_U is not None:
                 x0 = np.concatenate([self._prev_U[2:], self._prev_U[-2:]])
                 self._solver.warm_start(x=x0)
+        assert self._solver is not None
         res = self._solver.solve(raise_error=False)
         self.status = str(res.info.status)
         self.iterations = int(res.info.iter)

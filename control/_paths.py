@@ -19,12 +19,12 @@ Concrete paths: :class:`SplinePath` (C² interpolating cubic spline), :class:`He
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from vision import Mat, Vec
+from vservo.vision import Mat, Vec
 
 __all__ = [
     "Path",
@@ -77,8 +77,7 @@ class Path:
         tol = 1e-9 * max(1.0, abs(self.u_max - self.u_min))
         if np.any(u < self.u_min - tol) or np.any(u > self.u_max + tol) or not np.all(np.isfinite(u)):
             raise ValueError(
-                f"u: expected values in [{self.u_min:g}, {self.u_max:g}], got range "
-                f"[{np.min(u):g}, {np.max(u):g}]"
+                f"u: expected values in [{self.u_min:g}, {self.u_max:g}], got range [{np.min(u):g}, {np.max(u):g}]"
             )
         return np.clip(u, self.u_min, self.u_max)
 

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from vision import Vec
+from vservo.vision import Vec
 
 from ._paths import Path
 from ._robot import DiffDrive
@@ -294,8 +294,16 @@ class Profile:
         dk_ds = g["dkappa_du"] / g["vp"]
         phi = np.unwrap(g["heading"])
         return Trajectory(
-            t=tk, x=g["p"][:, 0], y=g["p"][:, 1], phi=phi, v=v, omega=kappa * v, a=a,
-            alpha=dk_ds * v * v + kappa * a, Ts=float(Ts), name="profile",
+            t=np.asarray(tk, float),
+            x=g["p"][:, 0],
+            y=g["p"][:, 1],
+            phi=phi,
+            v=v,
+            omega=kappa * v,
+            a=a,
+            alpha=dk_ds * v * v + kappa * a,
+            Ts=float(Ts),
+            name="profile",
             meta={"q0": (float(g["p"][0, 0]), float(g["p"][0, 1]), float(phi[0])), "u": u},
         )
 
@@ -303,8 +311,16 @@ class Profile:
         """Per-node columns for a CSV: u, s, x, y, kappa, v, u_dot, t, a_t, a_r, ellipse_ratio."""
         p = self.path.position(self.u)
         return {
-            "u": self.u, "s": self.s, "x": p[:, 0], "y": p[:, 1], "kappa": self.kappa, "v": self.v,
-            "u_dot": self.u_dot, "t": self.t, "a_t": self.a_t, "a_r": self.a_r,
+            "u": self.u,
+            "s": self.s,
+            "x": p[:, 0],
+            "y": p[:, 1],
+            "kappa": self.kappa,
+            "v": self.v,
+            "u_dot": self.u_dot,
+            "t": self.t,
+            "a_t": self.a_t,
+            "a_r": self.a_r,
             "ellipse_ratio": self.ellipse_ratio,
         }
 
@@ -407,16 +423,20 @@ def velocity_profile(
         lim = {"v_max": float(v_max) ** 2, "ellipse": w_ell[k]}
         if wheel is not None:
             lim["wheel"] = wheel.v_limit(kappa[k]) ** 2
-        name = min(lim, key=lim.get)
-        return {"v_max": "v_max", "ellipse": f"radial limit sqrt(ar_max/|kappa|) with |kappa|={ak[k]:.4g} 1/m",
-                "wheel": f"wheel-speed limit with |kappa|={ak[k]:.4g} 1/m"}[name]
+        name = min(lim, key=lambda n: lim[n])
+        return {
+            "v_max": "v_max",
+            "ellipse": f"radial limit sqrt(ar_max/|kappa|) with |kappa|={ak[k]:.4g} 1/m",
+            "wheel": f"wheel-speed limit with |kappa|={ak[k]:.4g} 1/m",
+        }[name]
 
     tol = 1e-9
     for name, val, k in (("v_start", v_start, 0), ("v_end", v_end, u.size - 1)):
         if val**2 > w_lim[k] * (1 + tol) + 1e-15:
             raise InfeasibleProfile(
                 f"{name}={val:g} m/s exceeds the limit {math.sqrt(w_lim[k]):.4g} m/s at u={u[k]:g} ({_why(k)})",
-                u=float(u[k]), reason=name,
+                u=float(u[k]),
+                reason=name,
             )
 
     kl, dl = ak.tolist(), dsc.tolist()
@@ -433,7 +453,8 @@ def velocity_profile(
         raise InfeasibleProfile(
             f"v_start={v_start:g} m/s: cannot brake within a_t,max={at:g} m/s^2 to {what}; "
             f"at most {math.sqrt(Wb[0]):.4g} m/s possible at the start",
-            u=float(u[k]), reason="v_start",
+            u=float(u[k]),
+            reason="v_start",
         )
     if v_end**2 > Wf[-1] * (1 + tol) + 1e-15:
         k = int(Sf[-1])
@@ -441,13 +462,16 @@ def velocity_profile(
         raise InfeasibleProfile(
             f"v_end={v_end:g} m/s: cannot accelerate within a_t,max={at:g} m/s^2 {what}; "
             f"at most {math.sqrt(Wf[-1]):.4g} m/s possible at the end",
-            u=float(u[k]), reason="v_end",
+            u=float(u[k]),
+            reason="v_end",
         )
 
     w = np.minimum(np.minimum(Wf, Wb), w_lim)
     if not np.all(np.isfinite(w)):
         k = int(np.flatnonzero(~np.isfinite(w))[0])
-        raise InfeasibleProfile(f"no speed bound at u={u[k]:g}: the path is unbounded (give v_max)", u=float(u[k]), reason="unbounded")
+        raise InfeasibleProfile(
+            f"no speed bound at u={u[k]:g}: the path is unbounded (give v_max)", u=float(u[k]), reason="unbounded"
+        )
     w[0], w[-1] = v_start**2, v_end**2
     v = np.sqrt(np.maximum(w, 0.0))
     a_cells = np.diff(w) / (2.0 * dsc)
@@ -456,7 +480,9 @@ def velocity_profile(
         dt = np.where(vsum > 0, 2.0 * dsc / vsum, np.inf)
     if not np.all(np.isfinite(dt)):
         k = int(np.flatnonzero(~np.isfinite(dt))[0])
-        raise InfeasibleProfile(f"speed is zero on the cell at u={u[k]:g}: the path cannot be traversed", u=float(u[k]), reason="stall")
+        raise InfeasibleProfile(
+            f"speed is zero on the cell at u={u[k]:g}: the path cannot be traversed", u=float(u[k]), reason="stall"
+        )
     t = np.concatenate([[0.0], np.cumsum(dt)])
     tps = []
     for a, b in runs:
@@ -464,7 +490,20 @@ def velocity_profile(
         if b != a:
             tps.append(float(u[b]))
     return Profile(
-        path=path, u=u, s=s, kappa=kappa, vp=vp, v=v, u_dot=v / vp, t=t, a_t_cells=a_cells,
-        at_max=at, ar_max=ar, v_max=float(v_max), wheel=wheel, turning_points_u=tps,
-        v_start=float(v_start), v_end=float(v_end),
+        path=path,
+        u=u,
+        s=s,
+        kappa=kappa,
+        vp=vp,
+        v=v,
+        u_dot=v / vp,
+        t=t,
+        a_t_cells=a_cells,
+        at_max=at,
+        ar_max=ar,
+        v_max=float(v_max),
+        wheel=wheel,
+        turning_points_u=tps,
+        v_start=float(v_start),
+        v_end=float(v_end),
     )

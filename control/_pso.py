@@ -14,10 +14,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from vision import Vec
+from vservo.vision import Vec
 
 from ._mpc import PredictionModel, _TrackerBase, tracking_error
 from ._robot import unicycle_step
@@ -36,9 +37,20 @@ class PSOResult:
     evaluations: int
 
 
-def pso_minimize(cost, lo, hi, rng: np.random.Generator, n_particles: int = 30, iterations: int = 30,
-                 w: float = 0.6, c1: float = 1.5, c2: float = 1.5, x0=None, spread: float = 0.05,
-                 deadline: float | None = None) -> PSOResult:
+def pso_minimize(
+    cost,
+    lo,
+    hi,
+    rng: np.random.Generator,
+    n_particles: int = 30,
+    iterations: int = 30,
+    w: float = 0.6,
+    c1: float = 1.5,
+    c2: float = 1.5,
+    x0=None,
+    spread: float = 0.05,
+    deadline: float | None = None,
+) -> PSOResult:
     """Minimize ``cost`` over the box ``[lo, hi]`` by particle swarm optimization.
 
     Parameters
@@ -75,12 +87,12 @@ def pso_minimize(cost, lo, hi, rng: np.random.Generator, n_particles: int = 30, 
     g = int(np.argmin(fP))
     evals = n_particles
     it = 0
-    for it in range(1, iterations + 1):
+    for it in range(1, iterations + 1):  # noqa: B007 (`it` is reported after the loop)
         r1 = rng.random((n_particles, d))
         r2 = rng.random((n_particles, d))
         V = w * V + c1 * r1 * (P - X) + c2 * r2 * (P[g] - X)
         X = X + V
-        out = (X < lo) | (X > hi)
+        out = (lo > X) | (hi < X)
         if out.any():
             X = np.clip(X, lo, hi)
             V[out] = 0.0
@@ -128,15 +140,38 @@ class PSOTracker(_TrackerBase):
 
     name = "pso"
 
-    def __init__(self, trajectory: Trajectory, horizon: int = 4, Q=(1.0, 40.0, 0.1), R=1e-3, Ar=0.65,
-                 v_max: float = 1.0, omega_max: float = 15.0, n_particles: int = 30, iterations: int = 30,
-                 w: float = 0.6, c1: float = 1.5, c2: float = 1.5, constant_control: bool = False,
-                 nonlinear: bool = False, spread: float = 0.05, seed: int = 0, time_budget_s: float | None = None):
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        horizon: int = 4,
+        Q=(1.0, 40.0, 0.1),
+        R=1e-3,
+        Ar=0.65,
+        v_max: float = 1.0,
+        omega_max: float = 15.0,
+        n_particles: int = 30,
+        iterations: int = 30,
+        w: float = 0.6,
+        c1: float = 1.5,
+        c2: float = 1.5,
+        constant_control: bool = False,
+        nonlinear: bool = False,
+        spread: float = 0.05,
+        seed: int = 0,
+        time_budget_s: float | None = None,
+    ):
         super().__init__(trajectory)
         self.model = PredictionModel(trajectory, horizon, Q, R, Ar)
         self.h = self.model.h
         self.umax = np.array([v_max, omega_max], float)
-        self.pso = dict(n_particles=int(n_particles), iterations=int(iterations), w=float(w), c1=float(c1), c2=float(c2), spread=float(spread))
+        self.pso: dict[str, Any] = dict(
+            n_particles=int(n_particles),
+            iterations=int(iterations),
+            w=float(w),
+            c1=float(c1),
+            c2=float(c2),
+            spread=float(spread),
+        )
         self.constant_control = bool(constant_control)
         self.nonlinear = bool(nonlinear)
         self.seed = seed
@@ -151,8 +186,8 @@ class PSOTracker(_TrackerBase):
 
     def reset(self) -> None:
         self.rng = np.random.default_rng(self.seed)
-        self._prev = None
-        self.last = None
+        self._prev: np.ndarray | None = None
+        self.last: PSOResult | None = None
 
     def _cost_linear(self, k: int, e):
         F, G = self.model.build([k])

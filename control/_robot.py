@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision import Mat, Vec
+from vservo.vision import Mat, Vec
 
 __all__ = ["unicycle_step", "Unicycle", "DiffDrive", "unicycle_jacobian"]
 

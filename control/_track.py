@@ -8,7 +8,7 @@ from typing import Protocol
 
 import numpy as np
 
-from vision import Mat, Vec
+from vservo.vision import Mat, Vec
 
 from ._mpc import MPCTracker, QPTracker, tracking_error
 from ._pso import PSOTracker
@@ -113,8 +113,9 @@ class TrackResult:
         }
 
 
-def track(trajectory: Trajectory, controller: Tracker, q0=None, plant="exact", v_max: float = 1.0,
-          omega_max: float = 15.0) -> TrackResult:
+def track(
+    trajectory: Trajectory, controller: Tracker, q0=None, plant="exact", v_max: float = 1.0, omega_max: float = 15.0
+) -> TrackResult:
     """Run ``controller`` in closed loop on a unicycle plant along ``trajectory``.
 
     Parameters

@@ -14,11 +14,19 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from vision import Mat, Vec
+from vservo.vision import Mat, Vec
 
 from ._io import read_csv_columns
 
-__all__ = ["Trajectory", "figure8", "circle", "builtin_trajectory", "trajectory_from_samples", "load_trajectory_csv", "BUILTIN_TRAJECTORIES"]
+__all__ = [
+    "Trajectory",
+    "figure8",
+    "circle",
+    "builtin_trajectory",
+    "trajectory_from_samples",
+    "load_trajectory_csv",
+    "BUILTIN_TRAJECTORIES",
+]
 
 
 @dataclass(frozen=True)
@@ -77,7 +85,7 @@ class Trajectory:
         return float(self.t[-1] - self.t[0])
 
     @classmethod
-    def from_derivatives(cls, t, p, dp, ddp, dddp=None, Ts=None, name="", meta=None) -> "Trajectory":
+    def from_derivatives(cls, t, p, dp, ddp, dddp=None, Ts=None, name="", meta=None) -> Trajectory:
         """Build from position derivatives w.r.t. time.
 
         Parameters
@@ -148,7 +156,8 @@ def builtin_trajectory(name: str, Ts: float = 0.033) -> tuple[Trajectory, tuple[
         traj = BUILTIN_TRAJECTORIES[name](Ts=Ts)
     except KeyError:
         raise ValueError(f"trajectory: expected one of {sorted(BUILTIN_TRAJECTORIES)}, got {name!r}") from None
-    return traj, tuple(float(a) for a in traj.meta["q0"])
+    x0, y0, phi0 = (float(a) for a in traj.meta["q0"])
+    return traj, (x0, y0, phi0)
 
 
 def trajectory_from_samples(t, x, y, Ts: float | None = None, name: str = "samples") -> Trajectory:
@@ -168,7 +177,9 @@ def trajectory_from_samples(t, x, y, Ts: float | None = None, name: str = "sampl
         raise ValueError(f"t: expected at least 4 samples, got shape {t.shape}")
     bad = np.flatnonzero(~(np.diff(t) > 0))
     if bad.size:
-        raise ValueError(f"t: expected strictly increasing times, got t[{bad[0] + 1}]={t[bad[0] + 1]!r} after {t[bad[0]]!r}")
+        raise ValueError(
+            f"t: expected strictly increasing times, got t[{bad[0] + 1}]={t[bad[0] + 1]!r} after {t[bad[0]]!r}"
+        )
     P = np.column_stack([np.asarray(x, float), np.asarray(y, float)])
     cs = CubicSpline(t, P, axis=0, bc_type="not-a-knot")
     Ts = float(np.median(np.diff(t))) if Ts is None else float(Ts)

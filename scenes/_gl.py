@@ -3,14 +3,19 @@
 Import this module before pyrender anywhere in vservo. It
 
 - sets ``PYOPENGL_PLATFORM=egl`` unless the user chose another platform;
-- restores ``np.infty`` for pyrender 0.1.45 under numpy 2 (mmatl/pyrender#288);
+- restores ``np.infty`` for pyrender code that still uses it under numpy 2 (mmatl/pyrender#288);
 - keeps a single ``OffscreenRenderer`` per process and thread (pyrender's EGL
   ``delete_context`` terminates the shared display and breaks every other renderer), resized
-  through its viewport, and warmed up once (the first render compiles the shaders).
+  through its viewport, and warmed up once (the first render compiles the shaders);
+- releases that renderer at interpreter exit: with PyOpenGL >= 3.1.10 a context still alive at
+  shutdown prints "Unable to import OpenGL.arrays..." and a dict dump on stdout, which broke
+  ``snapshot --json`` (measured; shared/RENDERING.md).
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import os
 import threading
 
@@ -18,7 +23,7 @@ import numpy as np
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 if not hasattr(np, "infty"):  # pyrender 0.1.45 uses np.infty, removed in numpy 2
-    np.infty = np.inf
+    np.infty = np.inf  # type: ignore[attr-defined]
 
 import pyrender  # noqa: E402
 
@@ -63,6 +68,17 @@ def get_renderer(width: int, height: int) -> pyrender.OffscreenRenderer:
             _renderer.viewport_width = width
             _renderer.viewport_height = height
         return _renderer
+
+
+@atexit.register
+def _release() -> None:
+    """Delete the process's renderer before the interpreter tears PyOpenGL down."""
+    global _renderer
+    with _lock:
+        if _renderer is not None and threading.get_ident() == _thread:
+            with contextlib.suppress(Exception):  # at exit a failing driver must not mask the exit code
+                _renderer.delete()
+            _renderer = None
 
 
 def gl_available() -> tuple[bool, str]:

@@ -8,11 +8,12 @@ The OpenCV camera pose ``wTc`` becomes pyrender's (OpenGL: y up, looking down -z
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 
-from vision import Camera
+from vservo.vision import Camera
 
 from . import _gl
 from ._gl import get_renderer, pyrender
@@ -88,7 +89,9 @@ def _primitive(part: Part, wTt: np.ndarray):
         positions=v.astype(np.float32),
         normals=normals.astype(np.float32),
         # pyrender samples textures with GL's origin (bottom-left row of the image): flip v
-        texcoord_0=None if part.uv is None else np.column_stack([part.uv[:, 0], 1.0 - part.uv[:, 1]]).astype(np.float32),
+        texcoord_0=None
+        if part.uv is None
+        else np.column_stack([part.uv[:, 0], 1.0 - part.uv[:, 1]]).astype(np.float32),
         indices=f,
         material=_material(part),
     )
@@ -103,22 +106,31 @@ def _box(center, size, yaw, color):
     T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
     T[:3, 3] = center
     box.apply_transform(T)
-    mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[*map(float, color), 1.0], metallicFactor=0.0, roughnessFactor=1.0)
+    mat = pyrender.MetallicRoughnessMaterial(
+        baseColorFactor=[*map(float, color), 1.0], metallicFactor=0.0, roughnessFactor=1.0
+    )
     return pyrender.Mesh.from_trimesh(box, material=mat, smooth=False)
 
 
-def build_gl_scene(scene: Scene) -> tuple[object, object]:
+def build_gl_scene(scene: Scene) -> tuple[Any, Any]:
     """The pyrender Scene of a vservo Scene, and its camera node (cached on the scene)."""
     if scene._gl_scene is not None:
         return scene._gl_scene
-    gl = pyrender.Scene(bg_color=[*map(float, scene.background), 1.0],
-                        ambient_light=[scene.ambient] * 3)
+    gl = pyrender.Scene(bg_color=[*map(float, scene.background), 1.0], ambient_light=[scene.ambient] * 3)
     # ground: a quad at z = 0, facing up
     gx, gy = scene.ground_size
     cx, cy = scene.ground_center
     ground = Part(
-        np.array([[cx - gx / 2, cy - gy / 2, 0], [cx + gx / 2, cy - gy / 2, 0], [cx + gx / 2, cy + gy / 2, 0], [cx - gx / 2, cy + gy / 2, 0]]),
-        np.array([[0, 1, 2], [0, 2, 3]]), scene.ground_color,
+        np.array(
+            [
+                [cx - gx / 2, cy - gy / 2, 0],
+                [cx + gx / 2, cy - gy / 2, 0],
+                [cx + gx / 2, cy + gy / 2, 0],
+                [cx - gx / 2, cy + gy / 2, 0],
+            ]
+        ),
+        np.array([[0, 1, 2], [0, 2, 3]]),
+        scene.ground_color,
     )
     gl.add(pyrender.Mesh([_primitive(ground, np.eye(4))]))
     for w in scene.walls:

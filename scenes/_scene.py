@@ -15,10 +15,11 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from vision import Camera, inv_T, make_T, rot_x, rot_z
+from vservo.vision import Camera, inv_T, make_T, rot_x, rot_z
 
 from ._spec import Fields, SceneError
 from ._targets import Target, target_from_fields
@@ -121,7 +122,7 @@ class Scene:
     walls: list[Wall] = field(default_factory=list)
     lights: list[Light] = field(default_factory=list)
     targets: list[Target] = field(default_factory=list)
-    _gl_scene: object = field(default=None, repr=False)
+    _gl_scene: Any = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ queries
     def target(self, name: str) -> Target:
@@ -165,7 +166,7 @@ class Scene:
         camera = camera or self.camera
         wTc = np.asarray(wTc, float)
         cTw = inv_T(wTc)
-        out = {"points": [], "lines": [], "regions": []}
+        out: dict[str, list] = {"points": [], "lines": [], "regions": []}
         for t in self.targets:
             for pid, P_w in t.points:
                 uv, Z = camera.project_world(wTc, P_w[None])
@@ -180,8 +181,9 @@ class Scene:
                 uv, Z = camera.project_world(wTc, poly_w)
                 if np.all(Z > 0) and np.all(camera.in_view(uv, margin)):
                     area, centroid = polygon_area_centroid(uv)
-                    out["regions"].append({"id": rid, "area_px": abs(area), "centroid_px": centroid,
-                                           "polygon_px": uv, "target": t.name})
+                    out["regions"].append(
+                        {"id": rid, "area_px": abs(area), "centroid_px": centroid, "polygon_px": uv, "target": t.name}
+                    )
         return out
 
     def describe(self) -> dict:
@@ -217,8 +219,9 @@ def _line_truth(camera: Camera, wTc, cTw, P0_w, P1_w, plane_w):
         s = (a[2] - near) / (a[2] - b[2])
         P_c = np.vstack([a, a + s * (b - a)])
     uv, _ = camera.project(P_c)
-    ok, p0, p1 = cv2.clipLine((0, 0, camera.width, camera.height),
-                              tuple(int(round(v)) for v in uv[0]), tuple(int(round(v)) for v in uv[1]))
+    ok, p0, p1 = cv2.clipLine(
+        (0, 0, camera.width, camera.height), tuple(int(round(v)) for v in uv[0]), tuple(int(round(v)) for v in uv[1])
+    )
     if not ok or np.hypot(p1[0] - p0[0], p1[1] - p0[1]) < 2:
         return None
     xy = P_c[:, :2] / P_c[:, 2:3]
@@ -274,14 +277,20 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
     """Build a scene from a parsed TOML document (see :func:`load_scene`)."""
     base = base or Path.cwd()
     f = Fields(doc, source)
-    name = f.str("name", Path(source).stem)
-    description = f.str("description", "")
+    name = f.text("name", Path(source).stem)
+    description = f.text("description", "")
 
     cam = f.table_("camera", {})
-    width, height = cam.int("width", 640, lo=8), cam.int("height", 480, lo=8)
+    width, height = cam.integer("width", 640, lo=8), cam.integer("height", 480, lo=8)
     if cam.has("fx"):
-        camera = Camera(cam.num("fx", positive=True), cam.num("fy", positive=True),
-                        cam.num("cx", (width - 1) / 2), cam.num("cy", (height - 1) / 2), width, height)
+        camera = Camera(
+            cam.num("fx", positive=True),
+            cam.num("fy", positive=True),
+            cam.num("cx", (width - 1) / 2),
+            cam.num("cy", (height - 1) / 2),
+            width,
+            height,
+        )
     else:
         c = Camera.from_fov(width, height, cam.num("hfov_deg", 60.0, lo=5, hi=170))
         camera = c
@@ -299,8 +308,11 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
         radius=rb.num("radius", 0.2, positive=True),
     )
     mt = rb.table_("mount", {})
-    rig = Rig(tuple(mt.vec("xyz", 3, [0.1, 0.0, 0.3])), math.radians(mt.num("tilt_deg", 0.0, lo=-89, hi=89)),
-              math.radians(mt.num("pan_deg", 0.0, lo=-180, hi=180)))
+    rig = Rig(
+        tuple(mt.vec("xyz", 3, [0.1, 0.0, 0.3])),
+        math.radians(mt.num("tilt_deg", 0.0, lo=-89, hi=89)),
+        math.radians(mt.num("pan_deg", 0.0, lo=-180, hi=180)),
+    )
     mt.check_unknown()
     rb.check_unknown()
 
@@ -317,13 +329,20 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
         p0, p1 = w.vec("from", 2), w.vec("to", 2)
         if np.allclose(p0, p1):
             w.fail("to", "a wall needs two different end points")
-        walls.append(Wall(tuple(p0), tuple(p1), w.num("height", 1.5, positive=True), w.num("thickness", 0.1, positive=True),
-                          tuple(w.color("color", [0.85, 0.85, 0.8]))))
+        walls.append(
+            Wall(
+                tuple(p0),
+                tuple(p1),
+                w.num("height", 1.5, positive=True),
+                w.num("thickness", 0.1, positive=True),
+                tuple(w.color("color", [0.85, 0.85, 0.8])),
+            )
+        )
         w.check_unknown()
 
     lights = []
     for lf in f.tables("lights"):
-        kind = lf.str("type", choices=("directional", "point", "spot"))
+        kind = lf.text("type", choices=("directional", "point", "spot"))
         light = Light(kind, lf.color("color", [1.0, 1.0, 1.0]), lf.num("intensity", 3.0, lo=0))
         if kind == "directional":
             light.direction = lf.vec("direction", 3)
@@ -344,14 +363,27 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
         names.add(t.name)
         targets.append(t)
 
-    shading = f.str("shading", "flat", choices=("flat", "lit"))
+    shading = f.text("shading", "flat", choices=("flat", "lit"))
     ambient = f.num("ambient", 0.35, lo=0, hi=1)
     background = f.color("background", [0.75, 0.8, 0.85])
     scene = Scene(
-        name=name, description=description, source=source, camera=camera, robot=robot, rig=rig,
-        goal=f.pose("goal"), start=f.pose("start"), ground_size=ground_size, ground_center=ground_center,
-        ground_color=ground_color, background=background, shading=shading, ambient=ambient,
-        walls=walls, lights=lights, targets=targets,
+        name=name,
+        description=description,
+        source=source,
+        camera=camera,
+        robot=robot,
+        rig=rig,
+        goal=f.pose("goal"),
+        start=f.pose("start"),
+        ground_size=ground_size,
+        ground_center=ground_center,
+        ground_color=ground_color,
+        background=background,
+        shading=shading,
+        ambient=ambient,
+        walls=walls,
+        lights=lights,
+        targets=targets,
     )
     f.check_unknown()
     for key in ("goal", "start"):

@@ -7,7 +7,7 @@ so that every bad value is reported as ``<file>: <field>: expected ..., got ...`
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -35,7 +35,7 @@ class Fields:
     def _name(self, key: str) -> str:
         return f"{self.where}.{key}" if self.where else key
 
-    def fail(self, key: str, msg: str):
+    def fail(self, key: str, msg: str) -> NoReturn:
         raise SceneError(f"{self.source}: {self._name(key)}: {msg}")
 
     def has(self, key: str) -> bool:
@@ -49,7 +49,7 @@ class Fields:
             return default
         return self.table[key]
 
-    def str(self, key: str, default=_MISSING, choices=None) -> str:
+    def text(self, key: str, default=_MISSING, choices=None) -> str:
         val = self.raw(key, default)
         if not isinstance(val, str):
             self.fail(key, f"expected a string, got {val!r}")
@@ -69,7 +69,7 @@ class Fields:
             self.fail(key, f"expected a number <= {hi}, got {val!r}")
         return float(val)
 
-    def int(self, key: str, default=_MISSING, lo=None) -> int:
+    def integer(self, key: str, default=_MISSING, lo=None) -> int:
         val = self.raw(key, default)
         if isinstance(val, bool) or not isinstance(val, int):
             self.fail(key, f"expected an integer, got {val!r}")
@@ -83,7 +83,7 @@ class Fields:
             self.fail(key, f"expected true or false, got {val!r}")
         return val
 
-    def vec(self, key: str, n: int | None = None, default=_MISSING) -> np.ndarray | None:
+    def vec(self, key: str, n: int | None = None, default=_MISSING) -> Any:  # ndarray, or the default
         val = self.raw(key, default)
         if val is None and default is None:
             return None
@@ -121,11 +121,11 @@ class Fields:
             self.fail(key, f"expected colour components in [0, 1] or 0-255, got {val!r}")
         return arr[:3]
 
-    def table_(self, key: str, default=_MISSING) -> "Fields":
+    def table_(self, key: str, default=_MISSING) -> Fields:
         val = self.raw(key, default)
         return Fields(val if val is not None else {}, self.source, self._name(key))
 
-    def tables(self, key: str) -> list["Fields"]:
+    def tables(self, key: str) -> list[Fields]:
         val = self.raw(key, [])
         if not isinstance(val, list):
             self.fail(key, f"expected an array of tables ([[{key}]]), got {type(val).__name__}")

@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vision import make_T
+from vservo.vision import make_T
 
 from ._spec import Fields
 
@@ -52,10 +52,17 @@ class Part:
     texture: np.ndarray | None = None  # (H, W, 3) uint8 RGB
 
 
-def quad(w: float, h: float, z: float = 0.0, cx: float = 0.0, cy: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def quad(
+    w: float, h: float, z: float = 0.0, cx: float = 0.0, cy: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rectangle w x h centred at (cx, cy) in the plane z: vertices TL, TR, BR, BL, faces, uv."""
     v = np.array(
-        [[cx - w / 2, cy + h / 2, z], [cx + w / 2, cy + h / 2, z], [cx + w / 2, cy - h / 2, z], [cx - w / 2, cy - h / 2, z]]
+        [
+            [cx - w / 2, cy + h / 2, z],
+            [cx + w / 2, cy + h / 2, z],
+            [cx + w / 2, cy - h / 2, z],
+            [cx - w / 2, cy - h / 2, z],
+        ]
     )
     faces = np.array([[0, 3, 2], [0, 2, 1]])  # counter-clockwise seen from +z
     uv = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
@@ -212,13 +219,22 @@ class Frame(Target):
     def __init__(self, name, wTt, width, height, bar, color):
         super().__init__(name, wTt)
         W, H, b = width / 2, height / 2, bar
-        for cx, cy, w, h in [(0, H - b / 2, 2 * W, b), (0, -H + b / 2, 2 * W, b),
-                             (-W + b / 2, 0, b, 2 * H - 2 * b), (W - b / 2, 0, b, 2 * H - 2 * b)]:
+        for cx, cy, w, h in [
+            (0, H - b / 2, 2 * W, b),
+            (0, -H + b / 2, 2 * W, b),
+            (-W + b / 2, 0, b, 2 * H - 2 * b),
+            (W - b / 2, 0, b, 2 * H - 2 * b),
+        ]:
             v, f, _ = quad(w, h, 0.0, cx, cy)
             self.parts.append(Part(v, f, color))
         for tag, (w, h) in (("outer", (W, H)), ("inner", (W - b, H - b))):
             c = {"tl": (-w, h), "tr": (w, h), "br": (w, -h), "bl": (-w, -h)}
-            for side, (a, bb) in {"top": ("tl", "tr"), "right": ("tr", "br"), "bottom": ("br", "bl"), "left": ("bl", "tl")}.items():
+            for side, (a, bb) in {
+                "top": ("tl", "tr"),
+                "right": ("tr", "br"),
+                "bottom": ("br", "bl"),
+                "left": ("bl", "tl"),
+            }.items():
                 self._lines.append((f"{name}:{tag}_{side}", np.array([*c[a], 0.0]), np.array([*c[bb], 0.0])))
 
 
@@ -304,7 +320,7 @@ TARGET_TYPES = ("dots", "tag", "frame", "tape", "disk", "polygon", "poster", "ch
 
 
 def _load_image(f: Fields, key: str, base: Path) -> np.ndarray:
-    rel = f.str(key)
+    rel = f.text(key)
     candidates = [base / rel, Path(__file__).parent / "assets" / rel]
     for p in candidates:
         if p.is_file():
@@ -317,9 +333,10 @@ def _load_image(f: Fields, key: str, base: Path) -> np.ndarray:
 
 def target_from_fields(f: Fields, index: int, base: Path) -> Target:
     """Build a target from its ``[[targets]]`` table."""
-    kind = f.str("type", choices=TARGET_TYPES)
-    name = f.str("name", f"{kind}{index}")
+    kind = f.text("type", choices=TARGET_TYPES)
+    name = f.text("name", f"{kind}{index}")
     wTt = plane_pose(f)
+    t: Target
     if kind == "dots":
         if f.has("points"):
             centres = f.array("points", 2)
@@ -327,15 +344,28 @@ def target_from_fields(f: Fields, index: int, base: Path) -> Target:
             sx, sy = f.vec("spacing", 2)
             centres = np.array([[-sx / 2, sy / 2], [sx / 2, sy / 2], [sx / 2, -sy / 2], [-sx / 2, -sy / 2]])
         plate = f.vec("plate", 2, None)
-        t = Dots(name, wTt, centres, f.num("radius", positive=True), f.color("color", [0, 0, 0]),
-                 None if plate is None else tuple(plate), f.color("plate_color", [1.0, 1.0, 1.0]),
-                 f.str("id_prefix", "dot"))
+        t = Dots(
+            name,
+            wTt,
+            centres,
+            f.num("radius", positive=True),
+            f.color("color", [0, 0, 0]),
+            None if plate is None else tuple(plate),
+            f.color("plate_color", [1.0, 1.0, 1.0]),
+            f.text("id_prefix", "dot"),
+        )
     elif kind == "tag":
-        fam = f.str("family", "apriltag_36h11", choices=tuple(TAG_FAMILIES))
-        t = Tag(name, wTt, fam, f.int("id", lo=0), f.num("size", positive=True), f.num("quiet_cells", 1.5, lo=1.0))
+        fam = f.text("family", "apriltag_36h11", choices=tuple(TAG_FAMILIES))
+        t = Tag(name, wTt, fam, f.integer("id", lo=0), f.num("size", positive=True), f.num("quiet_cells", 1.5, lo=1.0))
     elif kind == "frame":
-        t = Frame(name, wTt, f.num("width", positive=True), f.num("height", positive=True),
-                  f.num("bar", positive=True), f.color("color", [0.1, 0.1, 0.1]))
+        t = Frame(
+            name,
+            wTt,
+            f.num("width", positive=True),
+            f.num("height", positive=True),
+            f.num("bar", positive=True),
+            f.color("color", [0.1, 0.1, 0.1]),
+        )
     elif kind == "tape":
         segs = f.raw("segments")
         try:
@@ -346,19 +376,29 @@ def target_from_fields(f: Fields, index: int, base: Path) -> Target:
         t = Tape(name, wTt, segs, f.num("width", positive=True), f.color("color", [0.1, 0.1, 0.1]))
     elif kind == "disk":
         plate = f.vec("plate", 2, None)
-        t = Region(name, wTt, disk_polygon(f.num("radius", positive=True), f.int("segments", 96, lo=8)),
-                   f.color("color", [0.8, 0.1, 0.1]), None if plate is None else tuple(plate),
-                   f.color("plate_color", [1.0, 1.0, 1.0]))
+        t = Region(
+            name,
+            wTt,
+            disk_polygon(f.num("radius", positive=True), f.integer("segments", 96, lo=8)),
+            f.color("color", [0.8, 0.1, 0.1]),
+            None if plate is None else tuple(plate),
+            f.color("plate_color", [1.0, 1.0, 1.0]),
+        )
     elif kind == "polygon":
         plate = f.vec("plate", 2, None)
-        t = Region(name, wTt, f.array("vertices", 2, min_rows=3), f.color("color", [0.1, 0.1, 0.8]),
-                   None if plate is None else tuple(plate), f.color("plate_color", [1.0, 1.0, 1.0]))
+        t = Region(
+            name,
+            wTt,
+            f.array("vertices", 2, min_rows=3),
+            f.color("color", [0.1, 0.1, 0.8]),
+            None if plate is None else tuple(plate),
+            f.color("plate_color", [1.0, 1.0, 1.0]),
+        )
     elif kind == "poster":
         t = Poster(name, wTt, _load_image(f, "image", base), f.num("width", positive=True))
     else:  # checker
-        t = Checker(name, wTt, f.int("rows", lo=2), f.int("cols", lo=2), f.num("square", positive=True))
+        t = Checker(name, wTt, f.integer("rows", lo=2), f.integer("cols", lo=2), f.num("square", positive=True))
     for key in ("position", "facing_deg", "floor", "yaw_deg", "rpy_deg"):
         f.read.add(key)
     f.check_unknown()
     return t
-

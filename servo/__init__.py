@@ -6,7 +6,7 @@ Importing ``servo`` does not import the CLI (``servo.app``).
 
 Typical use (what the teach loop and replay call)::
 
-    from servo import FeatureSet, IBVS, unicycle_jacobian, camera_mount, saturate
+    from vservo.servo import FeatureSet, IBVS, unicycle_jacobian, camera_mount, saturate
 
     s      = FeatureSet.from_points(xy, Z)            # xy (N, 2) normalized, Z (N,) [m]
     s_star = FeatureSet.from_points(xy_star, Z_star)  # from the reference image
@@ -26,6 +26,7 @@ plane_ABC=...)`` (polygon) or ``(xy, Z=...)`` (point set), ``PoseFeature`` (PBVS
 
 from ._errors import FeatureLost, ServoError, SingularInteraction, StabilityWarning
 from ._estimation import L_CHOICES, DepthFromMotion, broyden_update, depth_from_motion, depth_from_pose
+from ._fast import FastPointIBVS
 from ._features import (
     MOMENT_COMPONENTS,
     Feature,
@@ -42,7 +43,6 @@ from ._features import (
     polygon_moments,
     thetau_interaction,
 )
-from ._fast import FastPointIBVS
 from ._laws import (
     IBVS,
     PBVS,
@@ -72,19 +72,59 @@ from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
 
 __all__ = [
     # errors
-    "ServoError", "FeatureLost", "SingularInteraction", "StabilityWarning",
+    "ServoError",
+    "FeatureLost",
+    "SingularInteraction",
+    "StabilityWarning",
     # features
-    "Feature", "FeatureSet", "PointFeature", "LineFeature", "MomentFeature", "PoseFeature",
-    "Hybrid25DFeature", "MOMENT_COMPONENTS", "point_interaction", "thetau_interaction",
-    "polygon_moments", "point_set_moments", "plane_inverse_depth", "line_from_points",
+    "Feature",
+    "FeatureSet",
+    "PointFeature",
+    "LineFeature",
+    "MomentFeature",
+    "PoseFeature",
+    "Hybrid25DFeature",
+    "MOMENT_COMPONENTS",
+    "point_interaction",
+    "thetau_interaction",
+    "polygon_moments",
+    "point_set_moments",
+    "plane_inverse_depth",
+    "line_from_points",
     # estimation
-    "L_CHOICES", "broyden_update", "depth_from_pose", "depth_from_motion", "DepthFromMotion",
+    "L_CHOICES",
+    "broyden_update",
+    "depth_from_pose",
+    "depth_from_motion",
+    "DepthFromMotion",
     # laws
-    "ServoStep", "IBVS", "PBVS", "Hybrid25D", "PosturePBVS", "SwitchingIBVSPBVS", "AdaptiveGain",
-    "pinv_checked", "stability_margin", "continuous_start", "robot_pose_error", "FastPointIBVS",
+    "ServoStep",
+    "IBVS",
+    "PBVS",
+    "Hybrid25D",
+    "PosturePBVS",
+    "SwitchingIBVSPBVS",
+    "AdaptiveGain",
+    "pinv_checked",
+    "stability_margin",
+    "continuous_start",
+    "robot_pose_error",
+    "FastPointIBVS",
     # robots
-    "FreeCamera", "Unicycle", "camera_mount", "unicycle_rJq", "unicycle_jacobian", "wheel_speeds",
-    "saturate", "visibility", "check_visibility", "R_ROBOT_CAMERA_FORWARD",
+    "FreeCamera",
+    "Unicycle",
+    "camera_mount",
+    "unicycle_rJq",
+    "unicycle_jacobian",
+    "wheel_speeds",
+    "saturate",
+    "visibility",
+    "check_visibility",
+    "R_ROBOT_CAMERA_FORWARD",
     # simulation
-    "SimConfig", "SimResult", "load_sim_config", "simulate", "FEATURE_KINDS",
+    "SimConfig",
+    "SimResult",
+    "load_sim_config",
+    "simulate",
+    "FEATURE_KINDS",
 ]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision import Mat, SE3, Vec
+from vservo.vision import SE3, Mat, Vec
 
 __all__ = [
     "L_CHOICES",

@@ -23,18 +23,18 @@ __all__ = ["FastPointIBVS"]
 #  4: x/Z  5: x^2 6: xy  7: x
 #  8: y/Z  9: xy 10: y^2 11: y
 _B = np.zeros((12, 12))  # columns: row-x (6 values) then row-y (6 values)
-_B[0, 0] = -1.0          # Lx vx = -1/Z
-_B[4, 2] = 1.0           # Lx vz = x/Z
-_B[6, 3] = 1.0           # Lx wx = xy
-_B[3, 4] = -1.0          # Lx wy = -(1 + x^2)
+_B[0, 0] = -1.0  # Lx vx = -1/Z
+_B[4, 2] = 1.0  # Lx vz = x/Z
+_B[6, 3] = 1.0  # Lx wx = xy
+_B[3, 4] = -1.0  # Lx wy = -(1 + x^2)
 _B[5, 4] = -1.0
-_B[11, 5] = 1.0          # Lx wz = y
-_B[0, 7] = -1.0          # Ly vy = -1/Z
-_B[8, 8] = 1.0           # Ly vz = y/Z
-_B[3, 9] = 1.0           # Ly wx = 1 + y^2
+_B[11, 5] = 1.0  # Lx wz = y
+_B[0, 7] = -1.0  # Ly vy = -1/Z
+_B[8, 8] = 1.0  # Ly vz = y/Z
+_B[3, 9] = 1.0  # Ly wx = 1 + y^2
 _B[10, 9] = 1.0
-_B[6, 10] = -1.0         # Ly wy = -xy
-_B[7, 11] = -1.0         # Ly wz = -x
+_B[6, 10] = -1.0  # Ly wy = -xy
+_B[7, 11] = -1.0  # Ly wz = -x
 
 
 class FastPointIBVS:
@@ -72,8 +72,8 @@ class FastPointIBVS:
         self.e = self._e2.reshape(2 * n)
         self._A = np.empty((6, 6))
         self._b = np.empty(6)
-        self._Lstar = None
-        self._Pstar = None
+        self._Lstar: np.ndarray | None = None
+        self._Pstar: np.ndarray | None = None
         self._Lmean = np.empty((2 * n, 6))
 
     def _build(self, xy, Z) -> None:
@@ -86,8 +86,8 @@ class FastPointIBVS:
     def set_desired(self, xy_star, Z_star) -> None:
         """Store L* (and its pseudo-inverse) from the desired points (n, 2) and depths (n,)."""
         self._build(np.asarray(xy_star, dtype=float), np.asarray(Z_star, dtype=float))
-        self._Lstar = self.L.copy()
-        c, x, info = lapack.dposv(self._Lstar.T @ self._Lstar, self._Lstar.T)
+        Ls = self._Lstar = self.L.copy()
+        c, x, info = lapack.dposv(Ls.T @ Ls, Ls.T)
         if info != 0:
             raise SingularInteraction("L* is rank deficient", np.zeros(0), 0, 6, self._Lstar)
         self._Pstar = x

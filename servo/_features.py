@@ -19,7 +19,7 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from vision import Camera, Mat, SE3, Vec, skew, thetau, wrap_angle
+from vservo.vision import SE3, Camera, Mat, Vec, skew, thetau, wrap_angle
 
 __all__ = [
     "Feature",
@@ -108,13 +108,13 @@ class PointFeature:
             raise ValueError(f"PointFeature: depth Z must be > 0 m, got {self.Z!r}")
 
     @classmethod
-    def from_pixels(cls, uv_px, camera: Camera, Z: float) -> "PointFeature":
+    def from_pixels(cls, uv_px, camera: Camera, Z: float) -> PointFeature:
         """From a pixel (2,) through ``camera`` (undistorted), at depth ``Z`` [m]."""
         xy = camera.pixel_to_normalized(np.asarray(uv_px, dtype=float).reshape(1, 2))[0]
         return cls(float(xy[0]), float(xy[1]), float(Z))
 
     @classmethod
-    def from_camera_point(cls, P_c) -> "PointFeature":
+    def from_camera_point(cls, P_c) -> PointFeature:
         """From a 3D point in the camera frame (3,) [m] (true depth)."""
         X, Y, Z = (float(v) for v in np.asarray(P_c, dtype=float).reshape(3))
         if not Z > 0:
@@ -127,7 +127,7 @@ class PointFeature:
     def interaction(self) -> Mat:
         return point_interaction([self.x], [self.y], [self.Z])
 
-    def error(self, desired: "PointFeature") -> Vec:
+    def error(self, desired: PointFeature) -> Vec:
         return np.array([self.x - desired.x, self.y - desired.y])
 
 
@@ -181,7 +181,7 @@ class LineFeature:
             raise ValueError("LineFeature: plane A X + B Y + C Z + D = 0 passes through the optical centre (D = 0)")
 
     @classmethod
-    def from_points_on_plane(cls, P1_c, P2_c, plane) -> "LineFeature":
+    def from_points_on_plane(cls, P1_c, P2_c, plane) -> LineFeature:
         """Line through two 3D points (camera frame) lying on ``plane = (A, B, C, D)``."""
         rho, theta = line_from_points(P1_c, P2_c)
         A, B, C, D = (float(v) for v in np.asarray(plane, dtype=float).reshape(4))
@@ -201,7 +201,7 @@ class LineFeature:
             ]
         )
 
-    def error(self, desired: "LineFeature") -> Vec:
+    def error(self, desired: LineFeature) -> Vec:
         return np.array([self.rho - desired.rho, wrap_angle(self.theta - desired.theta)])
 
 
@@ -242,8 +242,7 @@ def polygon_moments(xy, order: int = _ORDER) -> Mat:
             for k in range(p + 1):
                 for l in range(q + 1):
                     acc += (
-                        _binom(k + l, l) * _binom(p + q - k - l, q - l)
-                        * x1**k * x0 ** (p - k) * y1**l * y0 ** (q - l)
+                        _binom(k + l, l) * _binom(p + q - k - l, q - l) * x1**k * x0 ** (p - k) * y1**l * y0 ** (q - l)
                     )
             m[p, q] = float(np.sum(cross * acc)) / ((p + q + 2) * (p + q + 1) * _binom(p + q, p))
     if m[0, 0] < 0:
@@ -359,16 +358,18 @@ class MomentFeature:
         return len(self.components)
 
     @classmethod
-    def from_polygon(cls, xy, plane_ABC, components=("xn", "yn", "an", "alpha"),
-                     a_star: float = 1.0, Z_star: float = 1.0) -> "MomentFeature":
+    def from_polygon(
+        cls, xy, plane_ABC, components=("xn", "yn", "an", "alpha"), a_star: float = 1.0, Z_star: float = 1.0
+    ) -> MomentFeature:
         """Region bounded by the polygon ``xy`` (N, 2) on the plane ``1/Z = A x + B y + C``."""
         A, B, C = (float(v) for v in np.asarray(plane_ABC, dtype=float).reshape(3))
         m = polygon_moments(xy)
         return cls(m, _region_moment_interaction(m, A, B, C), tuple(components), float(a_star), float(Z_star))
 
     @classmethod
-    def from_points(cls, xy, Z, components=("xn", "yn", "an", "alpha"),
-                    a_star: float = 1.0, Z_star: float = 1.0) -> "MomentFeature":
+    def from_points(
+        cls, xy, Z, components=("xn", "yn", "an", "alpha"), a_star: float = 1.0, Z_star: float = 1.0
+    ) -> MomentFeature:
         """Discrete moments of a point set ``xy`` (N, 2) with depths ``Z`` (N,) [m]."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         m = point_set_moments(xy)
@@ -397,8 +398,13 @@ class MomentFeature:
         an = self.Z_star * math.sqrt(self.a_star / a)
         Lan = -an / (2 * a) * La
         return {
-            "a": (a, La), "xg": (xg, Lxg), "yg": (yg, Lyg), "alpha": (alpha, Lalpha),
-            "an": (an, Lan), "xn": (an * xg, xg * Lan + an * Lxg), "yn": (an * yg, yg * Lan + an * Lyg),
+            "a": (a, La),
+            "xg": (xg, Lxg),
+            "yg": (yg, Lyg),
+            "alpha": (alpha, Lalpha),
+            "an": (an, Lan),
+            "xn": (an * xg, xg * Lan + an * Lxg),
+            "yn": (an * yg, yg * Lan + an * Lyg),
         }
 
     def value(self) -> Vec:
@@ -409,7 +415,7 @@ class MomentFeature:
         q = self._all()
         return np.array([q[c][1] for c in self.components])
 
-    def error(self, desired: "MomentFeature") -> Vec:
+    def error(self, desired: MomentFeature) -> Vec:
         if desired.components != self.components:
             raise ValueError(f"desired: components {desired.components} differ from {self.components}")
         e = self.value() - desired.value()
@@ -477,13 +483,13 @@ class PoseFeature:
         object.__setattr__(self, "R", np.asarray(self.R, dtype=float).reshape(3, 3))
 
     @classmethod
-    def from_cdTc(cls, cdTc: SE3) -> "PoseFeature":
+    def from_cdTc(cls, cdTc: SE3) -> PoseFeature:
         """From the current camera pose in the desired camera frame (4, 4)."""
         cdTc = np.asarray(cdTc, dtype=float)
         return cls(cdTc[:3, 3].copy(), thetau(cdTc[:3, :3]), cdTc[:3, :3].copy(), "cdTc")
 
     @classmethod
-    def from_cTt(cls, cTt: SE3, cdTt: SE3) -> "PoseFeature":
+    def from_cTt(cls, cTt: SE3, cdTt: SE3) -> PoseFeature:
         """From the target pose in the current (``cTt``) and desired (``cdTt``) camera frames."""
         cTt = np.asarray(cTt, dtype=float)
         cdTt = np.asarray(cdTt, dtype=float)
@@ -491,7 +497,7 @@ class PoseFeature:
         return cls(cTt[:3, 3].copy(), thetau(cdRc), cdRc, "cTt")
 
     @classmethod
-    def desired(cls, kind: str = "cdTc", cdTt: SE3 | None = None) -> "PoseFeature":
+    def desired(cls, kind: str = "cdTc", cdTt: SE3 | None = None) -> PoseFeature:
         """The goal feature: zeros for ``cdTc``; ``(cd_t_t, 0)`` for ``cTt``."""
         if kind == "cdTc":
             return cls(np.zeros(3), np.zeros(3), np.eye(3), "cdTc")
@@ -512,7 +518,7 @@ class PoseFeature:
         L[3:, 3:] = thetau_interaction(self.tu)
         return L
 
-    def error(self, desired: "PoseFeature") -> Vec:
+    def error(self, desired: PoseFeature) -> Vec:
         if desired.kind != self.kind:
             raise ValueError(f"desired: kind {desired.kind!r} differs from {self.kind!r}")
         return self.value() - desired.value()
@@ -545,12 +551,12 @@ class Hybrid25DFeature:
         object.__setattr__(self, "tu", np.asarray(self.tu, dtype=float).reshape(3))
 
     @classmethod
-    def from_homography(cls, x: float, y: float, cdRc: Mat, Z_ratio: float, Z: float) -> "Hybrid25DFeature":
+    def from_homography(cls, x: float, y: float, cdRc: Mat, Z_ratio: float, Z: float) -> Hybrid25DFeature:
         """From the rotation ``cdRc`` and ``Z/Z*`` given by a homography decomposition."""
         return cls(float(x), float(y), float(Z_ratio), thetau(cdRc), float(Z))
 
     @classmethod
-    def desired(cls, x_star: float, y_star: float, Z_star: float) -> "Hybrid25DFeature":
+    def desired(cls, x_star: float, y_star: float, Z_star: float) -> Hybrid25DFeature:
         return cls(float(x_star), float(y_star), 1.0, np.zeros(3), float(Z_star))
 
     def value(self) -> Vec:
@@ -564,7 +570,7 @@ class Hybrid25DFeature:
         L[3:, 3:] = thetau_interaction(self.tu)
         return L
 
-    def error(self, desired: "Hybrid25DFeature") -> Vec:
+    def error(self, desired: Hybrid25DFeature) -> Vec:
         return self.value() - desired.value()
 
 
@@ -586,8 +592,9 @@ class FeatureSet:
     """
 
     features: tuple
-    valid: tuple | None = None
-    weights: tuple | None = None
+    # None means "all valid" / "unit weights"; __post_init__ replaces it with the tuple
+    valid: tuple = None  # type: ignore[assignment]
+    weights: tuple = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         feats = tuple(self.features)
@@ -602,19 +609,21 @@ class FeatureSet:
         else:
             if len(self.weights) != n:
                 raise ValueError(f"weights: expected {n} entries, got {len(self.weights)}")
-            w = tuple(np.broadcast_to(np.asarray(wi, dtype=float), (f.dim,)).copy() for wi, f in zip(self.weights, feats))
+            w = tuple(
+                np.broadcast_to(np.asarray(wi, dtype=float), (f.dim,)).copy() for wi, f in zip(self.weights, feats)
+            )
         object.__setattr__(self, "weights", w)
 
     # ---------------------------------------------------------------- builders
     @classmethod
-    def from_points(cls, xy, Z, valid=None, weights=None) -> "FeatureSet":
+    def from_points(cls, xy, Z, valid=None, weights=None) -> FeatureSet:
         """Points from normalized coordinates ``xy`` (N, 2) and depths ``Z`` (N,) or scalar [m]."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         Z = np.broadcast_to(np.asarray(Z, dtype=float), (len(xy),))
         return cls(tuple(PointFeature(float(a), float(b), float(z)) for (a, b), z in zip(xy, Z)), valid, weights)
 
     @classmethod
-    def from_lines(cls, rho_theta, planes, valid=None, weights=None) -> "FeatureSet":
+    def from_lines(cls, rho_theta, planes, valid=None, weights=None) -> FeatureSet:
         """Lines from ``rho_theta`` (N, 2) and their planes ``(A, B, C, D)`` (N, 4), camera frame."""
         rt = np.asarray(rho_theta, dtype=float).reshape(-1, 2)
         pl = np.asarray(planes, dtype=float).reshape(-1, 4)
@@ -623,8 +632,15 @@ class FeatureSet:
         return cls(tuple(LineFeature(r, t, *p) for (r, t), p in zip(rt, pl)), valid, weights)
 
     @classmethod
-    def from_moments(cls, xy, plane_ABC=None, Z=None, components=("xn", "yn", "an", "alpha"),
-                     a_star: float = 1.0, Z_star: float = 1.0) -> "FeatureSet":
+    def from_moments(
+        cls,
+        xy,
+        plane_ABC=None,
+        Z=None,
+        components=("xn", "yn", "an", "alpha"),
+        a_star: float = 1.0,
+        Z_star: float = 1.0,
+    ) -> FeatureSet:
         """Moment features of a polygon (``plane_ABC`` given) or point set (``Z`` given)."""
         if (plane_ABC is None) == (Z is None):
             raise ValueError("from_moments: give exactly one of plane_ABC (polygon) or Z (point set)")
@@ -634,13 +650,13 @@ class FeatureSet:
             f = MomentFeature.from_points(xy, Z, components, a_star, Z_star)
         return cls((f,))
 
-    def __add__(self, other: "FeatureSet") -> "FeatureSet":
+    def __add__(self, other: FeatureSet) -> FeatureSet:
         return FeatureSet(self.features + other.features, self.valid + other.valid, self.weights + other.weights)
 
-    def with_valid(self, valid) -> "FeatureSet":
+    def with_valid(self, valid) -> FeatureSet:
         return FeatureSet(self.features, tuple(valid), self.weights)
 
-    def with_weights(self, weights) -> "FeatureSet":
+    def with_weights(self, weights) -> FeatureSet:
         return FeatureSet(self.features, self.valid, tuple(weights))
 
     # ---------------------------------------------------------------- stacking
@@ -671,12 +687,12 @@ class FeatureSet:
         parts = [w[:, None] * f.interaction() for f, w, ok in zip(self.features, self.weights, mask) if ok]
         return np.vstack(parts) if parts else np.zeros((0, 6))
 
-    def error(self, desired: "FeatureSet", mask=None) -> Vec:
+    def error(self, desired: FeatureSet, mask=None) -> Vec:
         """Stacked weighted ``s - s*`` (K,), angles wrapped, over features valid in both."""
         mask = self._mask(desired) if mask is None else mask
         parts = [w * f.error(d) for f, d, w, ok in zip(self.features, desired.features, self.weights, mask) if ok]
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def joint_mask(self, desired: "FeatureSet") -> tuple:
+    def joint_mask(self, desired: FeatureSet) -> tuple:
         """Features valid in both ``self`` and ``desired``."""
         return self._mask(desired)

@@ -20,7 +20,7 @@ from typing import Literal
 
 import numpy as np
 
-from vision import Mat, SE3, Vec, inv_T, wrap_angle
+from vservo.vision import SE3, Mat, Vec, inv_T, wrap_angle
 
 from ._errors import SingularInteraction, StabilityWarning
 from ._estimation import L_CHOICES
@@ -96,7 +96,9 @@ class AdaptiveGain:
 
     def __post_init__(self) -> None:
         if not (self.l0 > self.linf > 0 and self.slope > 0):
-            raise ValueError(f"AdaptiveGain: expected l0 > linf > 0 and slope > 0, got {self.l0}, {self.linf}, {self.slope}")
+            raise ValueError(
+                f"AdaptiveGain: expected l0 > linf > 0 and slope > 0, got {self.l0}, {self.linf}, {self.slope}"
+            )
 
     def __call__(self, x: float) -> float:
         d = self.l0 - self.linf
@@ -120,11 +122,15 @@ def pinv_checked(J, rcond: float = 1e-8) -> Mat:
     if J.size == 0 or not np.all(np.isfinite(J)):
         raise SingularInteraction("interaction matrix is empty or not finite", np.zeros(0), 0, min(J.shape), J)
     U, S, Vt = np.linalg.svd(J, full_matrices=False)
-    rank = int(np.sum(S > rcond * S[0])) if S[0] > 0 else 0
+    rank = int(np.sum(rcond * S[0] < S)) if S[0] > 0 else 0
     if rank < min(J.shape):
         raise SingularInteraction(
             f"interaction matrix {J.shape} has rank {rank} < {min(J.shape)} "
-            f"(singular values {np.array2string(S, precision=3)})", S, rank, min(J.shape), J,
+            f"(singular values {np.array2string(S, precision=3)})",
+            S,
+            rank,
+            min(J.shape),
+            J,
         )
     return (Vt.T / S) @ U.T
 
@@ -188,8 +194,17 @@ class IBVS:
     def _check(self, s: FeatureSet) -> None:
         pass
 
-    def __call__(self, s: FeatureSet, s_star: FeatureSet, cJq=None, *, L_hat=None, L_true=None,
-                 t: float | None = None, q_dot0=None) -> ServoStep:
+    def __call__(
+        self,
+        s: FeatureSet,
+        s_star: FeatureSet,
+        cJq=None,
+        *,
+        L_hat=None,
+        L_true=None,
+        t: float | None = None,
+        q_dot0=None,
+    ) -> ServoStep:
         self._check(s)
         mask = s.joint_mask(s_star)
         e = s.error(s_star, mask)
@@ -219,7 +234,9 @@ class IBVS:
             q = continuous_start(q_law, q_law if q_dot0 is None else q_dot0, t, self.mu)
         margin = stability_margin(J_of(L if L_true is None else np.asarray(L_true, dtype=float)), Jp)
         if self.warn_margin and not margin > 0:
-            warnings.warn(f"{self.mode}: stability margin {margin:.3g} <= 0 (L L̂⁺ not positive)", StabilityWarning, stacklevel=2)
+            warnings.warn(
+                f"{self.mode}: stability margin {margin:.3g} <= 0 (L L̂⁺ not positive)", StabilityWarning, stacklevel=2
+            )
         return ServoStep(e, L, Lh, q, q_law, margin, lam, norm, norm < self.stop_error, self.mode)
 
 
@@ -308,8 +325,9 @@ class PosturePBVS:
         q = np.array([v, w])
         e = np.array([x, y, phi])
         n = float(np.linalg.norm(e))
-        return ServoStep(e, np.zeros((0, 6)), np.zeros((0, 6)), q, q.copy(), math.nan, self.gamma, n,
-                         n < self.stop_error, "posture")
+        return ServoStep(
+            e, np.zeros((0, 6)), np.zeros((0, 6)), q, q.copy(), math.nan, self.gamma, n, n < self.stop_error, "posture"
+        )
 
 
 @dataclass(frozen=True)
@@ -339,10 +357,13 @@ class SwitchingIBVSPBVS:
 
     def __post_init__(self) -> None:
         if not (self.retreat_exit < self.retreat_enter and self.border_exit_px > self.border_enter_px):
-            raise ValueError("SwitchingIBVSPBVS: hysteresis needs retreat_exit < retreat_enter and border_exit_px > border_enter_px")
+            raise ValueError(
+                "SwitchingIBVSPBVS: hysteresis needs retreat_exit < retreat_enter and border_exit_px > border_enter_px"
+            )
 
-    def __call__(self, s, s_star, pose, pose_star, *, mode: str = "ibvs", border_px: float = math.inf,
-                 cJq=None) -> ServoStep:
+    def __call__(
+        self, s, s_star, pose, pose_star, *, mode: str = "ibvs", border_px: float = math.inf, cJq=None
+    ) -> ServoStep:
         step_i = self.ibvs(s, s_star, cJq)
         vz = float(step_i.q_dot[2])
         if mode == "ibvs":
@@ -354,5 +375,15 @@ class SwitchingIBVSPBVS:
         if new == "ibvs":
             return step_i
         step_p = self.pbvs(pose, pose_star, cJq)
-        return ServoStep(step_p.e, step_p.L, step_p.L_hat, step_p.q_dot, step_p.q_dot_law, step_p.margin,
-                         step_p.gain, step_i.error_norm, step_i.converged, "pbvs")
+        return ServoStep(
+            step_p.e,
+            step_p.L,
+            step_p.L_hat,
+            step_p.q_dot,
+            step_p.q_dot_law,
+            step_p.margin,
+            step_p.gain,
+            step_i.error_norm,
+            step_i.converged,
+            "pbvs",
+        )

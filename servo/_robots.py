@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vision import Camera, Mat, SE3, Vec, as_pose, exp_twist, inv_T, make_T, rot_y, rot_z, twist_transform
+from vservo.vision import SE3, Camera, Mat, Vec, as_pose, exp_twist, inv_T, make_T, rot_y, rot_z, twist_transform
 
 from ._errors import FeatureLost
 
@@ -160,7 +160,7 @@ class FreeCamera:
     def saturate(self, q_dot) -> tuple[Vec, float]:
         """Scale the twist so that ``|v| <= max_linear`` and ``|w| <= max_angular``."""
         q = np.asarray(q_dot, dtype=float).reshape(6)
-        r = max(np.linalg.norm(q[:3]) / self.max_linear, np.linalg.norm(q[3:]) / self.max_angular, 1.0)
+        r = max(float(np.linalg.norm(q[:3])) / self.max_linear, float(np.linalg.norm(q[3:])) / self.max_angular, 1.0)
         return q / r, 1.0 / r
 
     def step(self, wTc: SE3, q_dot, dt: float) -> SE3:
@@ -227,8 +227,8 @@ class Unicycle:
         q = self._q(q)
         if not self.pan:
             return self.rTc
-        pTc = inv_T(self.rTp) @ self.rTc
-        return self.rTp @ make_T(rot_z(q[3])) @ pTc
+        rTp = as_pose(self.rTp, "rTp")
+        return rTp @ make_T(rot_z(q[3])) @ inv_T(rTp) @ self.rTc
 
     def camera_pose(self, q) -> SE3:
         """``wTc`` (4, 4) = ``wTr(q) @ rTc(pan)``."""
@@ -259,7 +259,9 @@ class Unicycle:
         q = self._q(q)
         u = np.asarray(q_dot, dtype=float).reshape(self.dof)
         wTr = self.robot_pose(q) @ exp_twist(np.array([u[0] * dt, 0, 0, 0, 0, u[1] * dt]))
-        out = np.array([wTr[0, 3], wTr[1, 3], math.atan2(wTr[1, 0], wTr[0, 0])] + ([q[3] + u[2] * dt] if self.pan else []))
+        out = np.array(
+            [wTr[0, 3], wTr[1, 3], math.atan2(wTr[1, 0], wTr[0, 0])] + ([q[3] + u[2] * dt] if self.pan else [])
+        )
         return out
 
 
@@ -291,5 +293,6 @@ def check_visibility(P_c, camera: Camera, margin_px: float = 0.0) -> None:
     if behind.any() or outside.any():
         raise FeatureLost(
             f"features lost: {int(behind.sum())} behind the camera, {int(outside.sum())} outside the image",
-            behind, outside,
+            behind,
+            outside,
         )

@@ -33,11 +33,12 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from vision import Camera, SE3, as_pose, inv_T, make_T, thetau, thetau_to_R
+from vservo.vision import SE3, Camera, as_pose, inv_T, make_T, thetau, thetau_to_R
 
 from ._errors import ServoError, SingularInteraction
 from ._features import FeatureSet, Hybrid25DFeature, LineFeature, MomentFeature, PoseFeature, line_from_points
@@ -96,11 +97,14 @@ class SimResult:
 
     def to_dict(self) -> dict:
         return {
-            "converged": self.converged, "steps": self.steps, "reason": self.reason,
+            "converged": self.converged,
+            "steps": self.steps,
+            "reason": self.reason,
             "final_error_norm": self.final_error_norm,
             "final_position_error_m": self.final_position_error_m,
             "final_rotation_error_rad": self.final_rotation_error_rad,
-            "seed": self.seed, "min_margin": self.min_margin,
+            "seed": self.seed,
+            "min_margin": self.min_margin,
             "max_wheel_speed": self.max_wheel_speed,
             "points_always_in_view": self.points_always_in_view,
             "history": self.history,
@@ -161,8 +165,11 @@ def _camera_pose(doc, name) -> SE3:
 def _robot_q(doc, name, pan: bool) -> np.ndarray:
     if not isinstance(doc, dict):
         raise _bad(name, "a table", doc)
-    q = [_num(doc, "x", name=f"{name}.x"), _num(doc, "y", name=f"{name}.y"),
-         math.radians(_num(doc, "phi_deg", 0.0, name=f"{name}.phi_deg"))]
+    q = [
+        _num(doc, "x", name=f"{name}.x"),
+        _num(doc, "y", name=f"{name}.y"),
+        math.radians(_num(doc, "phi_deg", 0.0, name=f"{name}.phi_deg")),
+    ]
     if pan:
         q.append(math.radians(_num(doc, "pan_deg", 0.0, name=f"{name}.pan_deg")))
     return np.array(q)
@@ -183,9 +190,32 @@ def load_sim_config(source) -> SimConfig:
             raise ValueError(f"--config: {path}: not valid TOML ({exc})") from None
     else:
         doc = dict(source)
-    known = {"robot", "dt", "gain", "interaction", "depth", "max_steps", "stop_error", "features", "units",
-             "camera", "target", "start", "goal", "seed", "noise_px", "focal_error", "mu", "max_linear",
-             "max_angular", "border_px", "stop_on_lost", "retreat_factor", "mount", "unicycle"}
+    known = {
+        "robot",
+        "dt",
+        "gain",
+        "interaction",
+        "depth",
+        "max_steps",
+        "stop_error",
+        "features",
+        "units",
+        "camera",
+        "target",
+        "start",
+        "goal",
+        "seed",
+        "noise_px",
+        "focal_error",
+        "mu",
+        "max_linear",
+        "max_angular",
+        "border_px",
+        "stop_on_lost",
+        "retreat_factor",
+        "mount",
+        "unicycle",
+    }
     unknown = sorted(set(doc) - known)
     if unknown:
         raise ValueError(f"config key '{unknown[0]}': unknown key (known: {', '.join(sorted(known))})")
@@ -223,9 +253,14 @@ def load_sim_config(source) -> SimConfig:
     if not isinstance(cam, dict):
         raise ValueError("config key 'camera': missing (a table with fx, fy, cx, cy, width, height)")
     try:
-        camera = Camera(_num(cam, "fx", name="camera.fx"), _num(cam, "fy", name="camera.fy"),
-                        _num(cam, "cx", name="camera.cx"), _num(cam, "cy", name="camera.cy"),
-                        int(_num(cam, "width", name="camera.width")), int(_num(cam, "height", name="camera.height")))
+        camera = Camera(
+            _num(cam, "fx", name="camera.fx"),
+            _num(cam, "fy", name="camera.fy"),
+            _num(cam, "cx", name="camera.cx"),
+            _num(cam, "cy", name="camera.cy"),
+            int(_num(cam, "width", name="camera.width")),
+            int(_num(cam, "height", name="camera.height")),
+        )
     except ValueError as exc:
         msg = str(exc)
         raise ValueError(msg if msg.startswith("config key") else f"config key 'camera': {msg}") from None
@@ -249,18 +284,25 @@ def load_sim_config(source) -> SimConfig:
         if not isinstance(mnt, dict):
             raise _bad("mount", "a table", mnt)
         offset = _matrix(mnt.get("offset", [0.0, 0.0, 0.3]), (3,), "mount.offset")
-        rTc = camera_mount(offset, math.radians(_num(mnt, "tilt_deg", 0.0, name="mount.tilt_deg")),
-                           math.radians(_num(mnt, "yaw_deg", 0.0, name="mount.yaw_deg")))
+        rTc = camera_mount(
+            offset,
+            math.radians(_num(mnt, "tilt_deg", 0.0, name="mount.tilt_deg")),
+            math.radians(_num(mnt, "yaw_deg", 0.0, name="mount.yaw_deg")),
+        )
         uni = doc.get("unicycle", {})
         if not isinstance(uni, dict):
             raise _bad("unicycle", "a table", uni)
         pan = uni.get("pan", False)
         if not isinstance(pan, bool):
             raise _bad("unicycle.pan", "true or false", pan)
-        unicycle = Unicycle(rTc, _num(uni, "wheel_radius", 0.05, positive=True, name="unicycle.wheel_radius"),
-                            _num(uni, "wheel_base", 0.3, positive=True, name="unicycle.wheel_base"),
-                            _num(uni, "max_wheel_speed", 10.0, positive=True, name="unicycle.max_wheel_speed"),
-                            pan, _num(uni, "max_pan_rate", 1.0, positive=True, name="unicycle.max_pan_rate"))
+        unicycle = Unicycle(
+            rTc,
+            _num(uni, "wheel_radius", 0.05, positive=True, name="unicycle.wheel_radius"),
+            _num(uni, "wheel_base", 0.3, positive=True, name="unicycle.wheel_base"),
+            _num(uni, "max_wheel_speed", 10.0, positive=True, name="unicycle.max_wheel_speed"),
+            pan,
+            _num(uni, "max_pan_rate", 1.0, positive=True, name="unicycle.max_pan_rate"),
+        )
         if "start" not in doc or "goal" not in doc:
             raise ValueError(f"config key '{'start' if 'start' not in doc else 'goal'}': missing")
         start, goal = _robot_q(doc["start"], "start", pan), _robot_q(doc["goal"], "goal", pan)
@@ -276,15 +318,29 @@ def load_sim_config(source) -> SimConfig:
     if not isinstance(sol, bool):
         raise _bad("stop_on_lost", "true or false", sol)
     return SimConfig(
-        camera=camera, points_w=pts, start=start, goal=goal, robot=robot,
-        dt=_num(doc, "dt", 1.0, positive=True), gain=gain, interaction=interaction, depth=depth,
-        max_steps=max_steps, stop_error=_num(doc, "stop_error", 1e-3, positive=True), features=features,
-        units=units, seed=seed, noise_px=_num(doc, "noise_px", 0.0, nonneg=True),
-        focal_error=_num(doc, "focal_error", 0.0), mu=_num(doc, "mu", 0.0, nonneg=True),
+        camera=camera,
+        points_w=pts,
+        start=start,
+        goal=goal,
+        robot=robot,
+        dt=_num(doc, "dt", 1.0, positive=True),
+        gain=gain,
+        interaction=interaction,
+        depth=depth,
+        max_steps=max_steps,
+        stop_error=_num(doc, "stop_error", 1e-3, positive=True),
+        features=features,
+        units=units,
+        seed=seed,
+        noise_px=_num(doc, "noise_px", 0.0, nonneg=True),
+        focal_error=_num(doc, "focal_error", 0.0),
+        mu=_num(doc, "mu", 0.0, nonneg=True),
         max_linear=_num(doc, "max_linear", math.inf, positive=True) if "max_linear" in doc else math.inf,
         max_angular=_num(doc, "max_angular", math.inf, positive=True) if "max_angular" in doc else math.inf,
-        border_px=_num(doc, "border_px", 0.0, nonneg=True), stop_on_lost=sol,
-        retreat_factor=_num(doc, "retreat_factor", 10.0, positive=True), unicycle=unicycle,
+        border_px=_num(doc, "border_px", 0.0, nonneg=True),
+        stop_on_lost=sol,
+        retreat_factor=_num(doc, "retreat_factor", 10.0, positive=True),
+        unicycle=unicycle,
     )
 
 
@@ -309,6 +365,8 @@ class _Measurer:
             self.normal_w = np.array([0.0, 0.0, 1.0])
         self.exact_pose = cfg.noise_px == 0 and cfg.focal_error == 0
         self.goal_wTc = None
+        self.goal_cTt: np.ndarray | None = None
+        self.goal_moments: tuple[float, float] = (1.0, 1.0)
 
     def pixels(self, wTc, noisy: bool):
         P_c = (self.cfg.points_w - wTc[:3, 3]) @ wTc[:3, :3]
@@ -321,8 +379,13 @@ class _Measurer:
         """Target (= world) pose in the camera: exact, or PnP on the measured pixels."""
         if self.exact_pose:
             return inv_T(wTc)
-        ok, rvec, tvec = cv2.solvePnP(self.cfg.points_w, uv.reshape(-1, 1, 2), self.assumed.K, None,
-                                      flags=cv2.SOLVEPNP_IPPE if self.coplanar else cv2.SOLVEPNP_ITERATIVE)
+        ok, rvec, tvec = cv2.solvePnP(
+            self.cfg.points_w,
+            uv.reshape(-1, 1, 2),
+            self.assumed.K,
+            None,
+            flags=cv2.SOLVEPNP_IPPE if self.coplanar else cv2.SOLVEPNP_ITERATIVE,
+        )
         if not ok:
             raise ServoError("pose estimation (solvePnP) failed")
         return make_T(cv2.Rodrigues(rvec)[0], tvec.reshape(3))
@@ -352,7 +415,7 @@ class _Measurer:
             for i in range(N):
                 a, b = np.append(xy[i], 1.0), np.append(xy[(i + 1) % N], 1.0)
                 rho, theta = line_from_points(a, b)
-                feats.append(LineFeature(rho, theta, *n_c, -d))
+                feats.append(LineFeature(rho, theta, float(n_c[0]), float(n_c[1]), float(n_c[2]), -d))
             return FeatureSet(tuple(feats))
         if kind == "moments":
             ABC = n_c / d
@@ -360,6 +423,7 @@ class _Measurer:
             return FeatureSet((MomentFeature.from_polygon(xy, ABC, ("xn", "yn", "an", "alpha"), a_star, Z_star),))
         cTt = self.pose_cTt(wTc, uv)
         cdTt = self.goal_cTt
+        assert cdTt is not None  # set by _desired for the pose kinds
         if kind == "pbvs":
             return FeatureSet((PoseFeature.from_cdTc(cdTt @ inv_T(cTt)),))
         # hybrid: the target centroid (virtual point), Z/Z* and cdRc
@@ -389,6 +453,7 @@ def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:
         return FeatureSet((PoseFeature.desired("cdTc"),))
     if cfg.features == "hybrid":
         cdTt = meas.goal_cTt
+        assert cdTt is not None
         Pcd = cdTt[:3, :3] @ meas.centroid_w + cdTt[:3, 3]
         Zs = Pcd[2] if cfg.depth == "true" else float(cfg.depth)
         return FeatureSet((Hybrid25DFeature.desired(Pcd[0] / Pcd[2], Pcd[1] / Pcd[2], Zs),))
@@ -407,10 +472,12 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     rng = np.random.default_rng(cfg.seed)
     meas = _Measurer(cfg, rng)
     uni = cfg.unicycle
+    robot: FreeCamera | Unicycle
     if cfg.robot == "camera":
         robot = FreeCamera(cfg.max_linear, cfg.max_angular)
         pose_of = lambda st: st  # noqa: E731
     else:
+        assert uni is not None  # load_sim_config builds it for robot = "unicycle"
         robot = uni
         pose_of = uni.camera_pose
     goal_wTc = pose_of(cfg.goal)
@@ -420,8 +487,11 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     else:
         meas_features = lambda T: meas.features(T, True)  # noqa: E731
     Law = {"points": IBVS, "lines": IBVS, "moments": IBVS, "pbvs": PBVS, "hybrid": Hybrid25D}[cfg.features]
-    law = Law(gain=cfg.gain, L_from=cfg.interaction, stop_error=cfg.stop_error, mu=cfg.mu, warn_margin=False)
-    d_ref = max(np.linalg.norm(pose_of(cfg.start)[:3, 3] - meas.centroid_w), np.linalg.norm(goal_wTc[:3, 3] - meas.centroid_w))
+    L_from: Any = cfg.interaction  # one of L_CHOICES, checked at load
+    law = Law(gain=cfg.gain, L_from=L_from, stop_error=cfg.stop_error, mu=cfg.mu, warn_margin=False)
+    d_ref = max(
+        np.linalg.norm(pose_of(cfg.start)[:3, 3] - meas.centroid_w), np.linalg.norm(goal_wTc[:3, 3] - meas.centroid_w)
+    )
     state = np.array(cfg.start, dtype=float)
     hist_e, hist_p, hist_m, hist_pe, hist_re = [], [], [], [], []
     inv_goal = inv_T(goal_wTc)
@@ -475,16 +545,26 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
             q_dot0 = step.q_dot_law
         q, _ = robot.saturate(step.q_dot)
         if cfg.robot == "unicycle":
-            max_wheel = max(max_wheel, float(np.max(np.abs(uni.wheel_matrix()[:2] @ q))))
+            max_wheel = max(max_wheel, float(np.max(np.abs(robot.wheel_matrix()[:2] @ q))))  # type: ignore[union-attr]
         state = robot.step(state, q, cfg.dt)
     wTc = pose_of(state)
     cdTc = inv_T(goal_wTc) @ wTc
     return SimResult(
-        converged=converged, steps=int(steps), reason=reason, final_error_norm=float(err),
+        converged=converged,
+        steps=int(steps),
+        reason=reason,
+        final_error_norm=float(err),
         final_position_error_m=float(np.linalg.norm(cdTc[:3, 3])),
         final_rotation_error_rad=float(np.linalg.norm(thetau(cdTc[:3, :3]))),
         seed=cfg.seed,
-        history={"error_norm": hist_e, "camera_position": [p.tolist() for p in hist_p], "margin": hist_m,
-                 "position_error_m": hist_pe, "rotation_error_rad": hist_re},
-        min_margin=float(min_margin), max_wheel_speed=max_wheel, points_always_in_view=in_view_all,
+        history={
+            "error_norm": hist_e,
+            "camera_position": [p.tolist() for p in hist_p],
+            "margin": hist_m,
+            "position_error_m": hist_pe,
+            "rotation_error_rad": hist_re,
+        },
+        min_margin=float(min_margin),
+        max_wheel_speed=max_wheel,
+        points_always_in_view=in_view_all,
     )

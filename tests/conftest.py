@@ -16,7 +16,7 @@ def _in_ci() -> bool:
 @pytest.fixture(scope="session")
 def gl():
     """Ensures an off-screen GL context; skip (user) or fail (CI) without one."""
-    from scenes import gl_available
+    from vservo.scenes import gl_available
 
     ok, why = gl_available()
     if not ok:

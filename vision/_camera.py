@@ -74,7 +74,7 @@ class Camera:
 
     # ----------------------------------------------------------------- construction
     @classmethod
-    def from_K(cls, K, width: int, height: int, dist=()) -> "Camera":
+    def from_K(cls, K, width: int, height: int, dist=()) -> Camera:
         """Camera from a 3x3 intrinsic matrix ``K``."""
         K = np.asarray(K, dtype=float)
         if K.shape != (3, 3):
@@ -82,17 +82,22 @@ class Camera:
         return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], width, height, tuple(np.ravel(dist)))
 
     @classmethod
-    def from_fov(cls, width: int, height: int, hfov_deg: float) -> "Camera":
+    def from_fov(cls, width: int, height: int, hfov_deg: float) -> Camera:
         """Square-pixel camera with the principal point at the image centre."""
         f = 0.5 * width / np.tan(np.radians(hfov_deg) / 2.0)
         return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
 
-    def scaled(self, width: int, height: int) -> "Camera":
+    def scaled(self, width: int, height: int) -> Camera:
         """The same camera at another resolution (intrinsics scaled, pixel centres kept)."""
         sx, sy = width / self.width, height / self.height
         return Camera(
-            self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5,
-            width, height, self.dist,
+            self.fx * sx,
+            self.fy * sy,
+            (self.cx + 0.5) * sx - 0.5,
+            (self.cy + 0.5) * sy - 0.5,
+            width,
+            height,
+            self.dist,
         )
 
     # ----------------------------------------------------------------- properties
@@ -117,9 +122,8 @@ class Camera:
         if self.has_distortion and len(uv):
             crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
             # the default runs 5 fixed iterations: too few towards the corners with strong distortion
-            return cv2.undistortPoints(
-                uv.reshape(-1, 1, 2), self.K, np.array(self.dist), None, None, None, crit
-            ).reshape(-1, 2)
+            out = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, np.array(self.dist), None, None, None, crit)
+            return np.asarray(out, float).reshape(-1, 2)
         return np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
 
     def normalized_to_pixel(self, xy) -> Mat:
@@ -128,7 +132,7 @@ class Camera:
         if self.has_distortion and len(xy):
             P = np.column_stack([xy, np.ones(len(xy))])
             uv, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), self.K, np.array(self.dist))
-            return uv.reshape(-1, 2)
+            return np.asarray(uv, float).reshape(-1, 2)
         return np.column_stack([self.fx * xy[:, 0] + self.cx, self.fy * xy[:, 1] + self.cy])
 
     def project(self, P_c) -> tuple[Mat, Vec]:
@@ -172,8 +176,13 @@ class Camera:
 
     def to_dict(self) -> dict:
         return {
-            "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
-            "width": self.width, "height": self.height, "dist": list(self.dist),
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "width": self.width,
+            "height": self.height,
+            "dist": list(self.dist),
         }
 
 
@@ -224,8 +233,12 @@ def load_camera(path) -> Camera:
     if not isinstance(doc, dict):
         raise CalibrationError(f"{path}: expected a mapping of calibration fields, got {type(doc).__name__}")
     if "K" in doc and "camera_matrix" not in doc:  # a ROS 2 CameraInfo message dumped as YAML
-        doc = {"camera_matrix": doc["K"] if "k" not in doc else doc["k"], "image_width": doc.get("width"),
-               "image_height": doc.get("height"), "distortion_coefficients": doc.get("D", [])}
+        doc = {
+            "camera_matrix": doc["K"] if "k" not in doc else doc["k"],
+            "image_width": doc.get("width"),
+            "image_height": doc.get("height"),
+            "distortion_coefficients": doc.get("D", []),
+        }
     K = _ros_matrix(doc, "camera_matrix", 3, 3, path)
     dist = _ros_matrix(doc, "distortion_coefficients", 0, 0, path, optional=True)
     width = _read_size(doc, "image_width", path)
@@ -235,7 +248,9 @@ def load_camera(path) -> Camera:
 
 def _camera_checked(K, width, height, dist, path) -> Camera:
     if K[2, 2] != 1 or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0:
-        raise CalibrationError(f"{path}: field 'camera_matrix': expected [[fx,0,cx],[0,fy,cy],[0,0,1]], got {K.tolist()}")
+        raise CalibrationError(
+            f"{path}: field 'camera_matrix': expected [[fx,0,cx],[0,fy,cy],[0,0,1]], got {K.tolist()}"
+        )
     try:
         return Camera.from_K(K, width, height, tuple(np.ravel(dist)))
     except ValueError as exc:

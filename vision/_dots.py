@@ -128,10 +128,13 @@ def detect_dots(
         return _empty()
     x0, y0, bw, bh, area = (stats[1:, i] for i in range(5))
     keep = (
-        (area >= min_area_px) & (area <= max_area_px)
+        (area >= min_area_px)
+        & (area <= max_area_px)
         & (area >= min_fill * bw * bh)
-        & (x0 >= border_px) & (y0 >= border_px)
-        & (x0 + bw <= W - border_px) & (y0 + bh <= H - border_px)
+        & (x0 >= border_px)
+        & (y0 >= border_px)
+        & (x0 + bw <= W - border_px)
+        & (y0 + bh <= H - border_px)
         & (np.maximum(bw, bh) <= max_aspect * np.minimum(bw, bh) + 2)
     )
     idx = np.nonzero(keep)[0] + 1
@@ -143,9 +146,9 @@ def detect_dots(
         xa, ya, xb, yb = max(0, x - m), max(0, y - m), min(W, x + w + m), min(H, y + h + m)
         lab = labels[ya:yb, xa:xb] == k
         roi = gf[ya:yb, xa:xb]
-        inner = cv2.dilate(lab.astype(np.uint8), _K5).astype(bool)   # blob + 2 px edge band
+        inner = cv2.dilate(lab.astype(np.uint8), _K5).astype(bool)  # blob + 2 px edge band
         other = (labels[ya:yb, xa:xb] > 0) & ~lab
-        ring = ~inner & ~other                                        # local background around it
+        ring = ~inner & ~other  # local background around it
         if ring.sum() < 8:
             continue
         bg = float(np.median(roi[ring]))
@@ -171,9 +174,9 @@ def detect_dots(
         contrasts.append(c)
     if not uv:
         return _empty()
-    uv = np.array(uv)
-    order = np.lexsort((uv[:, 0], uv[:, 1]))
-    return DotSet(uv[order], np.array(covs)[order], np.array(areas)[order], np.array(contrasts)[order])
+    uv_a = np.array(uv)
+    order = np.lexsort((uv_a[:, 0], uv_a[:, 1]))
+    return DotSet(uv_a[order], np.array(covs)[order], np.array(areas)[order], np.array(contrasts)[order])
 
 
 def ellipse_conic(uv_px, cov_px) -> np.ndarray:

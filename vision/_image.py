@@ -46,9 +46,7 @@ def check_image(image, name: str = "image") -> np.ndarray:
         pass
     elif image.ndim == 3:
         if image.shape[2] not in (3, 4):
-            raise ValueError(
-                f"{name}: expected 1, 3 or 4 channels, got {image.shape[2]} (shape {image.shape})"
-            )
+            raise ValueError(f"{name}: expected 1, 3 or 4 channels, got {image.shape[2]} (shape {image.shape})")
     else:
         raise ValueError(f"{name}: expected shape (H, W) or (H, W, C), got {image.shape}")
     return np.ascontiguousarray(image)
@@ -67,8 +65,9 @@ def as_gray(image, name: str = "image") -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
 
 
-def edge_offsets(gray: np.ndarray, P_px, nrm, half_px: float, step_px: float = 0.25,
-                 min_step: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+def edge_offsets(
+    gray: np.ndarray, P_px, nrm, half_px: float, step_px: float = 0.25, min_step: float = 15.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel position of a dark-to-light step edge along profiles across it.
 
     For each point ``P_px[i]`` the grey level is sampled (bilinear) along ``nrm`` (pointing
@@ -100,8 +99,13 @@ def edge_offsets(gray: np.ndarray, P_px, nrm, half_px: float, step_px: float = 0
     n = np.broadcast_to(np.asarray(nrm, float).reshape(-1, 2), P.shape)
     s = np.arange(-half_px, half_px + 1e-9, step_px)
     pts = P[:, None, :] + s[None, :, None] * n[:, None, :]
-    prof = cv2.remap(gray, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(float)
+    prof = cv2.remap(
+        gray,
+        pts[..., 0].astype(np.float32),
+        pts[..., 1].astype(np.float32),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(float)
     k = max(1, min(3, len(s) // 4))
     lo = prof[:, :k].mean(axis=1)
     hi = prof[:, -k:].mean(axis=1)

@@ -21,7 +21,9 @@ __all__ = ["KeypointMatcher", "KeypointMatches", "detect_keypoints"]
 
 def _make_detector(method: str, n_features: int):
     if method == "orb":
-        return cv2.ORB_create(nfeatures=n_features, scaleFactor=1.2, nlevels=8, fastThreshold=10), cv2.NORM_HAMMING
+        return cv2.ORB_create(  # type: ignore[attr-defined]
+            nfeatures=n_features, scaleFactor=1.2, nlevels=8, fastThreshold=10
+        ), cv2.NORM_HAMMING
     if method == "sift":
         if not hasattr(cv2, "SIFT_create"):
             raise ValueError("method: 'sift' is not available in this OpenCV build")
@@ -93,8 +95,17 @@ class KeypointMatcher:
         Where to detect reference keypoints (non-zero), e.g. the target's region.
     """
 
-    def __init__(self, reference, *, method: str = "orb", n_features: int = 1000, ratio: float = 0.8,
-                 model: str = "homography", ransac_px: float = 2.0, mask=None):
+    def __init__(
+        self,
+        reference,
+        *,
+        method: str = "orb",
+        n_features: int = 1000,
+        ratio: float = 0.8,
+        model: str = "homography",
+        ransac_px: float = 2.0,
+        mask=None,
+    ):
         if model not in ("homography", "fundamental", "none"):
             raise ValueError(f"model: expected 'homography', 'fundamental' or 'none', got {model!r}")
         if not 0 < ratio <= 1:
@@ -135,19 +146,21 @@ class KeypointMatcher:
         if desc is None or self.ref_desc is None or len(kps) < 2 or len(self.ref_desc) < 2:
             return empty
         uv = np.array([k.pt for k in kps], float)
-        knn = self._bf.knnMatch(desc, self.ref_desc, k=2)      # query: current, train: reference
-        q, t, dist = [], [], []
+        knn = self._bf.knnMatch(desc, self.ref_desc, k=2)  # query: current, train: reference
+        q_l: list[int] = []
+        t_l: list[int] = []
+        d_l: list[float] = []
         for pair in knn:
             if len(pair) < 2:
                 continue
             m0, m1 = pair
             if m0.distance < self.ratio * m1.distance:
-                q.append(m0.queryIdx)
-                t.append(m0.trainIdx)
-                dist.append(m0.distance)
-        if not q:
+                q_l.append(m0.queryIdx)
+                t_l.append(m0.trainIdx)
+                d_l.append(m0.distance)
+        if not q_l:
             return empty
-        q, t, dist = np.array(q), np.array(t), np.array(dist, float)
+        q, t, dist = np.array(q_l), np.array(t_l), np.array(d_l, float)
         # one current keypoint per reference keypoint: keep the best distance
         order = np.lexsort((dist, t))
         t_s = t[order]
@@ -163,7 +176,9 @@ class KeypointMatcher:
             if len(q) < need + 2:
                 return KeypointMatches(np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), None, n_cand)
             if self.model == "homography":
-                model, inl = cv2.findHomography(src, dst, cv2.USAC_MAGSAC, self.ransac_px, maxIters=2000, confidence=0.999)
+                model, inl = cv2.findHomography(
+                    src, dst, cv2.USAC_MAGSAC, self.ransac_px, maxIters=2000, confidence=0.999
+                )
             else:
                 model, inl = cv2.findFundamentalMat(src, dst, cv2.USAC_MAGSAC, self.ransac_px, 0.999, 2000)
             if model is None or inl is None:

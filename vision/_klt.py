@@ -60,8 +60,16 @@ class KLTTracker:
         :attr:`needs_redetect` is True once fewer than this fraction of points are valid.
     """
 
-    def __init__(self, *, win_px: int = 21, levels: int = 3, fb_max_px: float = 0.5, min_eig: float = 1e-3,
-                 margin_px: float = 3.0, redetect_fraction: float = 0.5):
+    def __init__(
+        self,
+        *,
+        win_px: int = 21,
+        levels: int = 3,
+        fb_max_px: float = 0.5,
+        min_eig: float = 1e-3,
+        margin_px: float = 3.0,
+        redetect_fraction: float = 0.5,
+    ):
         self.win = (int(win_px), int(win_px))
         self.levels = int(levels)
         self.fb_max = float(fb_max_px)
@@ -69,7 +77,7 @@ class KLTTracker:
         self.margin = float(margin_px)
         self.redetect_fraction = float(redetect_fraction)
         self._crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
-        self._prev = None
+        self._prev: np.ndarray | None = None
         self._uv = np.zeros((0, 2))
         self._valid = np.zeros(0, bool)
 
@@ -132,10 +140,26 @@ class KLTTracker:
         idx = np.nonzero(self._valid)[0]
         if len(idx):
             p0 = self._uv[idx].astype(np.float32).reshape(-1, 1, 2)
-            p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev, gray, p0, None, winSize=self.win, maxLevel=self.levels,
-                                                  criteria=self._crit, minEigThreshold=self.min_eig)
-            p0b, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self._prev, p1, None, winSize=self.win, maxLevel=self.levels,
-                                                   criteria=self._crit, minEigThreshold=self.min_eig)
+            p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+                self._prev,
+                gray,
+                p0,
+                None,
+                winSize=self.win,
+                maxLevel=self.levels,
+                criteria=self._crit,
+                minEigThreshold=self.min_eig,
+            )
+            p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
+                gray,
+                self._prev,
+                p1,
+                None,
+                winSize=self.win,
+                maxLevel=self.levels,
+                criteria=self._crit,
+                minEigThreshold=self.min_eig,
+            )
             p1 = p1.reshape(-1, 2).astype(float)
             e = np.linalg.norm(p0b.reshape(-1, 2) - p0.reshape(-1, 2), axis=1)
             H, W = gray.shape

@@ -143,8 +143,13 @@ def detect_lines(
     mid = 0.5 * (a + b)
     # polarity: orient the normal from dark to light
     side = np.stack([mid + 2.0 * nrm, mid - 2.0 * nrm])
-    vals = cv2.remap(gray, side[..., 0].astype(np.float32).reshape(2, -1), side[..., 1].astype(np.float32).reshape(2, -1),
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(float)
+    vals = cv2.remap(
+        gray,
+        side[..., 0].astype(np.float32).reshape(2, -1),
+        side[..., 1].astype(np.float32).reshape(2, -1),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(float)
     contrast = vals[0] - vals[1]
     flip = contrast < 0
     nrm[flip] *= -1
@@ -168,7 +173,7 @@ def detect_lines(
             # length-weighted TLS of the member segments (scatter of uniform segments)
             L = length[members]
             m = mid[members]
-            dd = (b[members] - a[members])
+            dd = b[members] - a[members]
             c_i = (L[:, None] * m).sum(0) / L.sum()
             D = m - c_i
             S = (L[:, None, None] * (D[:, :, None] * D[:, None, :] + dd[:, :, None] * dd[:, None, :] / 12.0)).sum(0)
@@ -183,7 +188,7 @@ def detect_lines(
         t_dir = np.array([-n_i[1], n_i[0]])
         ts = np.concatenate([(a[members] - c_i) @ t_dir, (b[members] - c_i) @ t_dir])
         ends = np.array([c_i + ts.min() * t_dir, c_i + ts.max() * t_dir])
-        out_members.append(np.nonzero(members)[0])
+        out_members.append(np.flatnonzero(np.asarray(members)))
         out_n.append(n_i)
         out_c.append(c_i)
         out_ends.append(ends)
@@ -226,14 +231,15 @@ def _fit_lines_grouped(E, g, n_lines, w=None):
 
 def _refine_all(gray, a, b, members, n_px, c_px, ends):
     """Refit all lines from sub-pixel edge crossings sampled along their member segments (one remap)."""
-    P, G = [], []
+    P_l: list[np.ndarray] = []
+    G_l: list[np.ndarray] = []
     for li, mem in enumerate(members):
         for p, q in zip(a[mem], b[mem]):
             k = max(2, int(np.linalg.norm(q - p) / 4))
             t = np.linspace(0.1, 0.9, k)
-            P.append(p[None] + t[:, None] * (q - p)[None])
-            G.append(np.full(k, li))
-    P, G = np.concatenate(P), np.concatenate(G)
+            P_l.append(p[None] + t[:, None] * (q - p)[None])
+            G_l.append(np.full(k, li))
+    P, G = np.concatenate(P_l), np.concatenate(G_l)
     nn = n_px[G]
     P = P - ((P - c_px[G]) * nn).sum(axis=1, keepdims=True) * nn  # onto the current lines
     off, ok = edge_offsets(gray, P, nn, 2.5)
@@ -343,11 +349,13 @@ def match_lines(
         rho_c = np.broadcast_to(r_i, dth.shape)
         th_c = rt[None] + dth
     else:
-        rho_c, th_c = nearest_representative(np.broadcast_to(r_i, (len(lines), K)), np.broadcast_to(t_i, (len(lines), K)), rt[None])
+        rho_c, th_c = nearest_representative(
+            np.broadcast_to(r_i, (len(lines), K)), np.broadcast_to(t_i, (len(lines), K)), rt[None]
+        )
         dth = th_c - rt[None]
     drho = rho_c - rr[None]
     C = (np.degrees(dth) / angle_scale_deg) ** 2 + (focal_px * drho / offset_scale_px) ** 2
-    Cg = np.where(C <= max_cost, C, 1e6)
+    Cg = np.where(max_cost >= C, C, 1e6)
     ri, ci = linear_sum_assignment(Cg)
     for i, j in zip(ri, ci):
         if C[i, j] <= max_cost:

@@ -32,8 +32,15 @@ from ._regions import match_regions, segment_regions
 from ._tags import detect_tags
 
 __all__ = [
-    "Measurement", "measure_dots", "measure_tags", "measure_lines", "measure_regions",
-    "measure_keypoints", "predict_uv", "associate_nearest", "KINDS",
+    "Measurement",
+    "measure_dots",
+    "measure_tags",
+    "measure_lines",
+    "measure_regions",
+    "measure_keypoints",
+    "predict_uv",
+    "associate_nearest",
+    "KINDS",
 ]
 
 KINDS = {"points": 2, "lines": 2, "regions": 4}
@@ -123,13 +130,13 @@ class Measurement:
         except ValueError:
             raise KeyError(f"feature id {feature_id!r} not in this measurement") from None
 
-    def both_valid(self, other: "Measurement") -> np.ndarray:
+    def both_valid(self, other: Measurement) -> np.ndarray:
         """Rows valid in both ``self`` and ``other`` (same ids required), (K,) bool."""
         if other.ids != self.ids:
             raise ValueError("other: expected a measurement with the same ids (aligned to the same reference)")
         return self.valid & other.valid
 
-    def error_px(self, reference: "Measurement") -> float:
+    def error_px(self, reference: Measurement) -> float:
         """RMS pixel distance to ``reference`` over rows valid in both (NaN if none)."""
         ok = self.both_valid(reference)
         if not ok.any():
@@ -141,16 +148,21 @@ class Measurement:
         """Plain-JSON view: ``{"kind", "t", "association", "features": [{"id", "valid", "uv_px", "values"}]}``."""
         feats = []
         for k, fid in enumerate(self.ids):
-            feats.append({
-                "id": fid, "valid": bool(self.valid[k]),
-                "uv_px": self.uv_px[k].tolist() if self.valid[k] else None,
-                "values": self.values[k].tolist() if self.valid[k] else None,
-            })
+            feats.append(
+                {
+                    "id": fid,
+                    "valid": bool(self.valid[k]),
+                    "uv_px": self.uv_px[k].tolist() if self.valid[k] else None,
+                    "values": self.values[k].tolist() if self.valid[k] else None,
+                }
+            )
         return {"kind": self.kind, "t": self.t, "association": self.association, "features": feats}
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def from_points(cls, ids, uv_px, camera, valid=None, t: float = 0.0, association: str = "given", **extra) -> "Measurement":
+    def from_points(
+        cls, ids, uv_px, camera, valid=None, t: float = 0.0, association: str = "given", **extra
+    ) -> Measurement:
         """Point measurement from pixels (K, 2) (NaN rows or ``valid`` = False are lost)."""
         uv = np.asarray(uv_px, float).reshape(-1, 2)
         ok = np.isfinite(uv).all(axis=1) if valid is None else np.asarray(valid, bool) & np.isfinite(uv).all(axis=1)
@@ -158,8 +170,9 @@ class Measurement:
         return cls("points", tuple(ids), xy, uv, ok, np.where(ok, np.arange(len(uv)), -1), t, association, extra)
 
     @classmethod
-    def from_lines(cls, ids, rho, theta, camera=None, valid=None, t: float = 0.0, association: str = "given",
-                   uv_px=None, **extra) -> "Measurement":
+    def from_lines(
+        cls, ids, rho, theta, camera=None, valid=None, t: float = 0.0, association: str = "given", uv_px=None, **extra
+    ) -> Measurement:
         """Line measurement from (ρ, θ) (K,) each; ``uv_px`` defaults to the foot of the perpendicular from the principal point."""
         rho = np.asarray(rho, float).ravel()
         th = np.asarray(theta, float).ravel()
@@ -168,12 +181,25 @@ class Measurement:
             ok &= np.asarray(valid, bool)
         if uv_px is None:
             foot = np.column_stack([rho * np.cos(th), rho * np.sin(th)])
-            uv_px = camera.normalized_to_pixel(np.nan_to_num(foot)) if camera is not None else np.full((len(rho), 2), np.nan)
+            uv_px = (
+                camera.normalized_to_pixel(np.nan_to_num(foot))
+                if camera is not None
+                else np.full((len(rho), 2), np.nan)
+            )
             uv_px = np.where(ok[:, None], uv_px, np.nan)
             if camera is None:
                 uv_px = np.zeros((len(rho), 2))
-        return cls("lines", tuple(ids), np.column_stack([rho, th]), uv_px, ok, np.where(ok, np.arange(len(rho)), -1),
-                   t, association, extra)
+        return cls(
+            "lines",
+            tuple(ids),
+            np.column_stack([rho, th]),
+            uv_px,
+            ok,
+            np.where(ok, np.arange(len(rho)), -1),
+            t,
+            association,
+            extra,
+        )
 
 
 # ---------------------------------------------------------------------- association helpers
@@ -201,7 +227,7 @@ def associate_nearest(det_uv_px, pred_uv_px, max_dist_px: float) -> np.ndarray:
     if not len(det) or not have.any():
         return out
     D = np.linalg.norm(pred[have][:, None] - det[None], axis=2)
-    Dg = np.where(D <= max_dist_px, D, 1e9)
+    Dg = np.where(max_dist_px >= D, D, 1e9)
     ri, ci = linear_sum_assignment(Dg)
     rows = np.nonzero(have)[0]
     for r, c in zip(ri, ci):
@@ -239,8 +265,16 @@ def predict_uv(reference: Measurement, previous: Measurement | None = None) -> n
 
 
 # ---------------------------------------------------------------------- extractors
-def measure_dots(image, camera, reference: Measurement | None = None, *, predicted_uv_px=None,
-                 max_dist_px: float = 30.0, t: float = 0.0, **detect_kwargs) -> Measurement:
+def measure_dots(
+    image,
+    camera,
+    reference: Measurement | None = None,
+    *,
+    predicted_uv_px=None,
+    max_dist_px: float = 30.0,
+    t: float = 0.0,
+    **detect_kwargs,
+) -> Measurement:
     """Dot centres as point features.
 
     Parameters
@@ -264,8 +298,17 @@ def measure_dots(image, camera, reference: Measurement | None = None, *, predict
     extra = {"cov_px": dots.cov_px, "area_px": dots.area_px}
     if reference is None:
         n = len(dots)
-        return Measurement("points", tuple(f"dot{k}" for k in range(n)), camera.pixel_to_normalized(dots.uv_px),
-                           dots.uv_px, np.ones(n, bool), np.arange(n), t, "reference", extra)
+        return Measurement(
+            "points",
+            tuple(f"dot{k}" for k in range(n)),
+            camera.pixel_to_normalized(dots.uv_px),
+            dots.uv_px,
+            np.ones(n, bool),
+            np.arange(n),
+            t,
+            "reference",
+            extra,
+        )
     _check_ref(reference, "points")
     pred = reference.uv_px if predicted_uv_px is None else np.asarray(predicted_uv_px, float)
     idx = associate_nearest(dots.uv_px, pred, max_dist_px)
@@ -290,8 +333,16 @@ def _check_ref(reference, kind):
         raise ValueError(f"reference: expected a '{kind}' measurement, got '{reference.kind}'")
 
 
-def measure_tags(image, camera, reference: Measurement | None = None, *, tag_ids=None,
-                 family: str = "apriltag_36h11", t: float = 0.0, **detect_kwargs) -> Measurement:
+def measure_tags(
+    image,
+    camera,
+    reference: Measurement | None = None,
+    *,
+    tag_ids=None,
+    family: str = "apriltag_36h11",
+    t: float = 0.0,
+    **detect_kwargs,
+) -> Measurement:
     """Tag corners as point features, ids ``"tag<ID>:<k>"`` (k = 0..3, TL, TR, BR, BL).
 
     The feature list is the reference's ids, else ``tag_ids``' corners, else every tag found.
@@ -313,8 +364,16 @@ def measure_tags(image, camera, reference: Measurement | None = None, *, tag_ids
     return _points_from_index(ids, det_uv, idx, camera, t, assoc, {"tags": tags})
 
 
-def measure_lines(image, camera, reference: Measurement | None = None, *, oriented: bool | None = None,
-                  t: float = 0.0, match_kwargs=None, **detect_kwargs) -> Measurement:
+def measure_lines(
+    image,
+    camera,
+    reference: Measurement | None = None,
+    *,
+    oriented: bool | None = None,
+    t: float = 0.0,
+    match_kwargs=None,
+    **detect_kwargs,
+) -> Measurement:
     """Lines (ρ, θ) aligned to the reference lines by optimal assignment.
 
     Without ``reference`` every detected line is returned, ids ``"line<k>"`` (longest first),
@@ -326,9 +385,17 @@ def measure_lines(image, camera, reference: Measurement | None = None, *, orient
     mid = lines.endpoints_px.mean(axis=1) if len(lines) else np.zeros((0, 2))
     if reference is None:
         n = len(lines)
-        return Measurement("lines", tuple(f"line{k}" for k in range(n)), np.column_stack([lines.rho, lines.theta]),
-                           mid, np.ones(n, bool), np.arange(n), t, "reference",
-                           {"lines": lines, "endpoints_px": lines.endpoints_px, "oriented": True})
+        return Measurement(
+            "lines",
+            tuple(f"line{k}" for k in range(n)),
+            np.column_stack([lines.rho, lines.theta]),
+            mid,
+            np.ones(n, bool),
+            np.arange(n),
+            t,
+            "reference",
+            {"lines": lines, "endpoints_px": lines.endpoints_px, "oriented": True},
+        )
     _check_ref(reference, "lines")
     if oriented is None:
         oriented = bool(reference.extra.get("oriented", False))
@@ -336,8 +403,9 @@ def measure_lines(image, camera, reference: Measurement | None = None, *, orient
     rr = np.where(reference.valid, reference.values[:, 0], np.nan)
     rt = np.where(reference.valid, reference.values[:, 1], np.nan)
     okr = reference.valid
-    m = match_lines(lines, rr[okr], rt[okr], oriented=oriented, focal_px=0.5 * (camera.fx + camera.fy),
-                    **(match_kwargs or {}))
+    m = match_lines(
+        lines, rr[okr], rt[okr], oriented=oriented, focal_px=0.5 * (camera.fx + camera.fy), **(match_kwargs or {})
+    )
     idx = np.full(K, -1)
     idx[okr] = m.index
     vals = np.full((K, 2), np.nan)
@@ -347,12 +415,29 @@ def measure_lines(image, camera, reference: Measurement | None = None, *, orient
     uv[ok] = mid[idx[ok]]
     ends = np.full((K, 2, 2), np.nan)
     ends[ok] = lines.endpoints_px[idx[ok]]
-    return Measurement("lines", reference.ids, vals, uv, ok, idx, t, "assignment",
-                       {"lines": lines, "endpoints_px": ends, "oriented": oriented})
+    return Measurement(
+        "lines",
+        reference.ids,
+        vals,
+        uv,
+        ok,
+        idx,
+        t,
+        "assignment",
+        {"lines": lines, "endpoints_px": ends, "oriented": oriented},
+    )
 
 
-def measure_regions(image, camera, reference: Measurement | None = None, *, predicted_uv_px=None,
-                    max_dist_px: float = 80.0, t: float = 0.0, **segment_kwargs) -> Measurement:
+def measure_regions(
+    image,
+    camera,
+    reference: Measurement | None = None,
+    *,
+    predicted_uv_px=None,
+    max_dist_px: float = 80.0,
+    t: float = 0.0,
+    **segment_kwargs,
+) -> Measurement:
     """Regions as (a, x_g, y_g, α) features (normalized coordinates).
 
     Without ``reference``: all segmented regions, ids ``"region<k>"`` (largest first). With it:
@@ -366,8 +451,17 @@ def measure_regions(image, camera, reference: Measurement | None = None, *, pred
     border = np.array([r.touches_border for r in regs], bool)
     if reference is None:
         n = len(regs)
-        return Measurement("regions", tuple(f"region{k}" for k in range(n)), vals_all, c_all, ~border, np.arange(n), t,
-                           "reference", {"regions": tuple(regs), "area_px": np.array([r.area_px for r in regs])})
+        return Measurement(
+            "regions",
+            tuple(f"region{k}" for k in range(n)),
+            vals_all,
+            c_all,
+            ~border,
+            np.arange(n),
+            t,
+            "reference",
+            {"regions": tuple(regs), "area_px": np.array([r.area_px for r in regs])},
+        )
     _check_ref(reference, "regions")
     K = len(reference)
     ref_area = reference.extra.get("area_px")
@@ -410,15 +504,24 @@ def measure_keypoints(image, camera, matcher: KeypointMatcher, *, t: float = 0.0
     xy = np.full((K, 2), np.nan)
     if ok.any():
         xy[ok] = camera.pixel_to_normalized(uv_all[ok])
-    return Measurement("points", tuple(matcher.ids()), xy, uv_all, ok, idx, t, "descriptor",
-                       {"model": mt.model, "matches": mt})
+    return Measurement(
+        "points", tuple(matcher.ids()), xy, uv_all, ok, idx, t, "descriptor", {"model": mt.model, "matches": mt}
+    )
 
 
 def keypoint_reference(camera, matcher: KeypointMatcher) -> Measurement:
     """The reference measurement of a :class:`KeypointMatcher` (all its keypoints, valid)."""
     K = len(matcher)
-    return Measurement("points", tuple(matcher.ids()), camera.pixel_to_normalized(matcher.ref_uv_px),
-                       matcher.ref_uv_px, np.ones(K, bool), np.arange(K), 0.0, "reference")
+    return Measurement(
+        "points",
+        tuple(matcher.ids()),
+        camera.pixel_to_normalized(matcher.ref_uv_px),
+        matcher.ref_uv_px,
+        np.ones(K, bool),
+        np.arange(K),
+        0.0,
+        "reference",
+    )
 
 
 __all__.append("keypoint_reference")

@@ -26,8 +26,14 @@ import cv2
 import numpy as np
 
 __all__ = [
-    "PoseSolution", "PnPResult", "solve_pnp", "solve_pnp_tag", "tag_object_points",
-    "HomographySolution", "estimate_homography", "decompose_homography",
+    "PoseSolution",
+    "PnPResult",
+    "solve_pnp",
+    "solve_pnp_tag",
+    "tag_object_points",
+    "HomographySolution",
+    "estimate_homography",
+    "decompose_homography",
 ]
 
 
@@ -234,9 +240,9 @@ def decompose_homography(G, camera, ref_uv_px=None, n_ref_hint=None) -> list[Hom
         R, t, n = np.asarray(R, float), np.asarray(t, float).ravel(), np.asarray(n, float).ravel()
         score = 1.0
         if m is not None:
-            in_ref = m @ n > 0                              # Z* = d* / (n . m) > 0
+            in_ref = m @ n > 0  # Z* = d* / (n . m) > 0
             Hn = R + np.outer(t, n)
-            in_cur = (m @ Hn.T)[:, 2] > 0                   # Z / Z* = (H m)_z > 0
+            in_cur = (m @ Hn.T)[:, 2] > 0  # Z / Z* = (H m)_z > 0
             score = float(np.mean(in_ref & in_cur))
         sols.append(HomographySolution(R, t, n, score))
     if m is not None:

@@ -114,7 +114,9 @@ def normalized_area_features(a, xg, yg, Z_star, a_star) -> np.ndarray:
     return np.array([an, an * xg, an * yg])
 
 
-def region_moments_from_weights(weights, camera, offset_px=(0.0, 0.0)) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def region_moments_from_weights(
+    weights, camera, offset_px=(0.0, 0.0)
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Moments of a coverage-weight image.
 
     Parameters
@@ -138,7 +140,7 @@ def region_moments_from_weights(weights, camera, offset_px=(0.0, 0.0)) -> tuple[
     cv_ = mo["m01"] / a + offset_px[1]
     mu_px = np.zeros((4, 4))
     mu_px[0, 0] = a
-    for (i, j) in ((2, 0), (1, 1), (0, 2), (3, 0), (2, 1), (1, 2), (0, 3)):
+    for i, j in ((2, 0), (1, 1), (0, 2), (3, 0), (2, 1), (1, 2), (0, 3)):
         mu_px[i, j] = mo[f"mu{i}{j}"]
     fx, fy = camera.fx, camera.fy
     mu = np.zeros((4, 4))
@@ -149,8 +151,11 @@ def region_moments_from_weights(weights, camera, offset_px=(0.0, 0.0)) -> tuple[
     m = np.zeros((4, 4))
     for i in range(4):
         for j in range(4 - i):
-            m[i, j] = sum(comb(i, k) * comb(j, l) * xg ** (i - k) * yg ** (j - l) * mu[k, l]
-                          for k in range(i + 1) for l in range(j + 1))
+            m[i, j] = sum(
+                comb(i, k) * comb(j, l) * xg ** (i - k) * yg ** (j - l) * mu[k, l]
+                for k in range(i + 1)
+                for l in range(j + 1)
+            )
     return float(a), np.array([cu, cv_]), m, mu, mu_px
 
 
@@ -251,8 +256,9 @@ def segment_regions(
     return out
 
 
-def match_regions(regions: list[Region], ref_centroid_px, ref_area_px, *, max_dist_px: float = 80.0,
-                  area_weight: float = 50.0) -> np.ndarray:
+def match_regions(
+    regions: list[Region], ref_centroid_px, ref_area_px, *, max_dist_px: float = 80.0, area_weight: float = 50.0
+) -> np.ndarray:
     """Assign regions to K reference regions by centroid distance and log-area ratio.
 
     Cost ``|c - c*| + area_weight * |log(a / a*)|`` [px], gated at ``max_dist_px``
@@ -269,7 +275,7 @@ def match_regions(regions: list[Region], ref_centroid_px, ref_area_px, *, max_di
     a = np.array([r.area_px for r in regions])
     D = np.linalg.norm(c[:, None] - rc[None], axis=2)
     C = D + area_weight * np.abs(np.log(a[:, None] / ra[None]))
-    Cg = np.where(C <= max_dist_px, C, 1e9)
+    Cg = np.where(max_dist_px >= C, C, 1e9)
     ri, ci = linear_sum_assignment(Cg)
     for i, j in zip(ri, ci):
         if C[i, j] <= max_dist_px:

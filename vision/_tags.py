@@ -102,9 +102,7 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
     if family not in TAG_FAMILIES:
         raise ValueError(f"family: expected one of {sorted(TAG_FAMILIES)}, got {family!r}")
     if refine not in ("edges", "subpix", "contour", "apriltag", "none"):
-        raise ValueError(
-            f"refine: expected 'edges', 'subpix', 'contour', 'apriltag' or 'none', got {refine!r}"
-        )
+        raise ValueError(f"refine: expected 'edges', 'subpix', 'contour', 'apriltag' or 'none', got {refine!r}")
     gray = as_gray(image)
     corners, ids, _ = _detector(family, "subpix" if refine == "edges" else refine, int(win_px)).detectMarkers(gray)
     if ids is None or len(ids) == 0:
@@ -130,8 +128,15 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
     return TagSet(ids[first], cs[first])
 
 
-_BITS = {"apriltag_36h11": 6, "apriltag_25h9": 5, "apriltag_16h5": 4, "aruco_4x4_50": 4,
-         "aruco_5x5_100": 5, "aruco_6x6_250": 6, "aruco_original": 5}
+_BITS = {
+    "apriltag_36h11": 6,
+    "apriltag_25h9": 5,
+    "apriltag_16h5": 4,
+    "aruco_4x4_50": 4,
+    "aruco_5x5_100": 5,
+    "aruco_6x6_250": 6,
+    "aruco_original": 5,
+}
 
 
 def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: int = 24) -> np.ndarray:
@@ -156,12 +161,12 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
     """
     q = np.asarray(quad_px, float).reshape(4, 2)
     centre = q.mean(axis=0)
-    side = np.mean(np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1))
+    side = float(np.mean(np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)))
     R = float(np.clip(0.7 * side / cells, 1.0, 4.0))
     lines = []
     for k in range(4):
         a, b = q[k], q[(k + 1) % 4]
-        L = np.linalg.norm(b - a)
+        L = float(np.linalg.norm(b - a))
         if L < 4:
             return q
         d = (b - a) / L
@@ -170,8 +175,8 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
             nrm = -nrm  # outward
         m = min(0.15, 1.5 * R / L + 0.05)
         t = np.linspace(m, 1 - m, n_samples)
-        P = a[None] + (t * L)[:, None] * d[None]                 # (n, 2) points on the side
-        off, ok = edge_offsets(gray, P, nrm, R)                   # dark inside -> light outside
+        P = a[None] + (t * L)[:, None] * d[None]  # (n, 2) points on the side
+        off, ok = edge_offsets(gray, P, nrm, R)  # dark inside -> light outside
         if ok.sum() < 5:
             return q
         E = P[ok] + off[ok, None] * nrm[None]

@@ -38,16 +38,28 @@ def make_sample(out: Path, max_steps: int = 600) -> dict:
     import cv2
     import tomli_w
 
-    from scenes import load_scene
-    from servo.app.cli import main
-    from vision import save_camera
+    from vservo.scenes import load_scene
+    from vservo.servo.app.cli import main
+    from vservo.vision import save_camera
 
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="vservo-sample-") as tmp:
         run = Path(tmp) / "teach"
         with contextlib.redirect_stdout(io.StringIO()):
-            rc = main(["teach", "--scene", "default", "--out", str(run), "--save-frames", "--no-video",
-                       "--max-steps", str(max_steps), "--json"])
+            rc = main(
+                [
+                    "teach",
+                    "--scene",
+                    "default",
+                    "--out",
+                    str(run),
+                    "--save-frames",
+                    "--no-video",
+                    "--max-steps",
+                    str(max_steps),
+                    "--json",
+                ]
+            )
         if rc not in (0, 1):
             raise SystemExit(f"teach failed with exit code {rc}")
         doc = tomllib.loads((run / "config.toml").read_text())
@@ -72,7 +84,12 @@ def make_sample(out: Path, max_steps: int = 600) -> dict:
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--max-steps", type=int, default=600, help="servo-phase step limit (default 600; the default scene converges in under 100)")
+    ap.add_argument(
+        "--max-steps",
+        type=int,
+        default=600,
+        help="servo-phase step limit (default 600; the default scene converges in under 100)",
+    )
     ap.add_argument("--out", default=str(HERE), help="output folder (default: this folder)")
     a = ap.parse_args()
     info = make_sample(Path(a.out), a.max_steps)

@@ -9,15 +9,30 @@ import numpy as np
 
 __all__ = ["annotate"]
 
-GREEN, RED, YELLOW, CYAN, WHITE, MAGENTA = (60, 200, 60), (40, 40, 230), (0, 215, 255), (230, 200, 40), (255, 255, 255), (200, 60, 200)
+GREEN, RED, YELLOW, CYAN, WHITE, MAGENTA = (
+    (60, 200, 60),
+    (40, 40, 230),
+    (0, 215, 255),
+    (230, 200, 40),
+    (255, 255, 255),
+    (200, 60, 200),
+)
 
 
 def _pt(p):
     return int(round(float(p[0]) * 4)), int(round(float(p[1]) * 4))
 
 
-def annotate(bgr: np.ndarray, *, measurement=None, reference=None, predicted_uv_px=None, lines: list[str] | None = None,
-             status: str = "", max_points: int = 80) -> np.ndarray:
+def annotate(
+    bgr: np.ndarray,
+    *,
+    measurement=None,
+    reference=None,
+    predicted_uv_px=None,
+    lines: list[str] | None = None,
+    status: str = "",
+    max_points: int = 80,
+) -> np.ndarray:
     """Copy of ``bgr`` with features drawn (sub-pixel, anti-aliased).
 
     Desired positions: magenta rings; current: green crosses (yellow when near the border weight);

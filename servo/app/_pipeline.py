@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from servo import (
+from vservo.servo import (
     IBVS,
     PBVS,
     AdaptiveGain,
@@ -43,13 +43,13 @@ from servo import (
     saturate,
     unicycle_jacobian,
 )
-from servo._features import _region_moment_interaction
-from vision import (
+from vservo.servo._features import _region_moment_interaction
+from vservo.vision import (
     Camera,
-    detect_dots,
-    detect_lines,
     KeypointMatcher,
     Measurement,
+    detect_dots,
+    detect_lines,
     inv_T,
     keypoint_reference,
     measure_dots,
@@ -62,8 +62,16 @@ from vision import (
 )
 
 __all__ = [
-    "FEATURE_KINDS", "SCHEMES", "FeatureModel", "Reference", "ServoConfig", "StepResult", "StepState",
-    "build_reference", "command_limits", "servo_step",
+    "FEATURE_KINDS",
+    "SCHEMES",
+    "FeatureModel",
+    "Reference",
+    "ServoConfig",
+    "StepResult",
+    "StepState",
+    "build_reference",
+    "command_limits",
+    "servo_step",
 ]
 
 FEATURE_KINDS = ("dots", "tags", "lines", "regions", "keypoints")
@@ -128,7 +136,7 @@ class ServoConfig:
             raise ValueError(f"dt: expected > 0 s, got {self.dt!r}")
 
     @classmethod
-    def defaults_for(cls, scheme: str = "ibvs", features: str = "dots", **kw) -> "ServoConfig":
+    def defaults_for(cls, scheme: str = "ibvs", features: str = "dots", **kw) -> ServoConfig:
         """The configuration for a scheme and feature kind, with the defaults that kind needs
         (lines and regions: L* with the desired planes; keypoints: no border weighting, a looser
         stop (ORB keypoints are ~0.8 px noisy); PBVS: pixels only as a sanity bound). ``kw``
@@ -154,7 +162,7 @@ class ServoConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "config") -> "ServoConfig":
+    def from_dict(cls, d: dict, source: str = "config") -> ServoConfig:
         known = set(cls.__dataclass_fields__)
         extra = sorted(set(d) - known)
         if extra:
@@ -199,7 +207,7 @@ class FeatureModel:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "FeatureModel":
+    def from_dict(cls, d: dict) -> FeatureModel:
         def arr(k):
             if k not in d:
                 return None
@@ -207,8 +215,14 @@ class FeatureModel:
             a[a > 1e299] = np.nan
             return a
 
-        return cls(tuple(d.get("ids", ())), arr("points_t"), arr("planes_cd"), arr("Z_star"), arr("cdTt"),
-                   float(d.get("Z_default", 1.0)))
+        return cls(
+            tuple(d.get("ids", ())),
+            arr("points_t"),
+            arr("planes_cd"),
+            arr("Z_star"),
+            arr("cdTt"),
+            float(d.get("Z_default", 1.0)),
+        )
 
 
 @dataclass(frozen=True)
@@ -295,7 +309,9 @@ def _as_prediction(ref: Measurement, previous: Measurement) -> Measurement:
     """The reference's rows with the previous frame's values where they were seen."""
     vals = np.where(previous.valid[:, None], previous.values, ref.values)
     uv = np.where(previous.valid[:, None], previous.uv_px, ref.uv_px)
-    return Measurement(ref.kind, ref.ids, vals, uv, ref.valid, np.arange(len(ref)), ref.t, ref.association, dict(ref.extra))
+    return Measurement(
+        ref.kind, ref.ids, vals, uv, ref.valid, np.arange(len(ref)), ref.t, ref.association, dict(ref.extra)
+    )
 
 
 def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measurement | None, t: float):
@@ -327,8 +343,13 @@ def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measure
                 return replace(m, extra={**m.extra, "oriented": rm.extra.get("oriented", True)})
             return measure_lines(image, camera, rm, t=t, match_kwargs={"offset_scale_px": ACQUIRE_LINE_OFFSET_PX})
         # tracking: the previous frame's lines are the prediction, the ids stay the reference's
-        m = measure_lines(image, camera, _as_prediction(rm, previous), t=t,
-                          match_kwargs={"offset_scale_px": TRACK_LINE_OFFSET_PX, "angle_scale_deg": TRACK_LINE_ANGLE_DEG})
+        m = measure_lines(
+            image,
+            camera,
+            _as_prediction(rm, previous),
+            t=t,
+            match_kwargs={"offset_scale_px": TRACK_LINE_OFFSET_PX, "angle_scale_deg": TRACK_LINE_ANGLE_DEG},
+        )
         return replace(m, extra={**m.extra, "oriented": rm.extra.get("oriented", True)})
     if kind == "regions":
         gate = 80.0 if previous is not None and previous.n_valid == rm.n_valid else ACQUIRE_REGION_GATE_PX
@@ -336,8 +357,7 @@ def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measure
     return measure_keypoints(image, camera, ref.matcher, t=t)
 
 
-def _line_pattern_prediction(ref: Measurement, lines, f_px: float, max_angle_deg: float = 8.0,
-                             tol_px: float = 4.0):
+def _line_pattern_prediction(ref: Measurement, lines, f_px: float, max_angle_deg: float = 8.0, tol_px: float = 4.0):
     """Where the reference lines lie among the detected (oriented) lines.
 
     Model: the image is scaled by s and shifted by (tx, ty) (normalized coordinates), which maps
@@ -392,8 +412,9 @@ def _line_pattern_prediction(ref: Measurement, lines, f_px: float, max_angle_deg
         return None
     vals = ref.values.copy()
     vals[ok, 0] = pred[best]
-    return Measurement(ref.kind, ref.ids, vals, ref.uv_px, ref.valid, np.arange(len(ref)), ref.t, ref.association,
-                       dict(ref.extra))
+    return Measurement(
+        ref.kind, ref.ids, vals, ref.uv_px, ref.valid, np.arange(len(ref)), ref.t, ref.association, dict(ref.extra)
+    )
 
 
 def _pattern_prediction(ref_uv: np.ndarray, det_uv: np.ndarray, gate_px: float, max_rotation: float = math.pi / 4):
@@ -444,7 +465,9 @@ def _pattern_prediction(ref_uv: np.ndarray, det_uv: np.ndarray, gate_px: float, 
 def _border_weights(uv: np.ndarray, camera: Camera, border_px: float) -> np.ndarray:
     if border_px <= 0:
         return np.ones(len(uv))
-    d = np.minimum.reduce([uv[:, 0] + 0.5, camera.width - 0.5 - uv[:, 0], uv[:, 1] + 0.5, camera.height - 0.5 - uv[:, 1]])
+    d = np.minimum.reduce(
+        [uv[:, 0] + 0.5, camera.width - 0.5 - uv[:, 0], uv[:, 1] + 0.5, camera.height - 0.5 - uv[:, 1]]
+    )
     return np.clip(np.nan_to_num(d, nan=0.0) / border_px, 0.0, 1.0)
 
 
@@ -470,8 +493,9 @@ def _pnp(model: FeatureModel, meas: Measurement, camera: Camera, previous_cTt=No
 
 
 def _points_fs(xy, Z, valid, weights):
-    return FeatureSet.from_points(np.nan_to_num(xy), Z, valid=tuple(bool(v) for v in valid),
-                                  weights=tuple(float(w) for w in weights))
+    return FeatureSet.from_points(
+        np.nan_to_num(xy), Z, valid=tuple(bool(v) for v in valid), weights=tuple(float(w) for w in weights)
+    )
 
 
 def _depths(model: FeatureModel, cTt, K: int) -> np.ndarray:
@@ -497,7 +521,9 @@ def _region_fs(meas: Measurement, camera: Camera, planes, valid, a_star, Z_star,
             m[0, 0] = 1.0
         else:
             m = np.asarray(reg.m, float)
-        feats.append(MomentFeature(m, _region_moment_interaction(m, A, B, C), components, float(a_star[k]), float(Z_star[k])))
+        feats.append(
+            MomentFeature(m, _region_moment_interaction(m, A, B, C), components, float(a_star[k]), float(Z_star[k]))
+        )
     return FeatureSet(tuple(feats), tuple(bool(v) for v in valid))
 
 
@@ -519,12 +545,28 @@ def subset_measurement(meas: Measurement, keep) -> Measurement:
             extra[k] = tuple(v[i] for i in keep)
         else:
             extra[k] = v
-    return Measurement(meas.kind, tuple(meas.ids[i] for i in keep), meas.values[keep], meas.uv_px[keep],
-                       meas.valid[keep], np.arange(len(keep)), meas.t, meas.association, extra)
+    return Measurement(
+        meas.kind,
+        tuple(meas.ids[i] for i in keep),
+        meas.values[keep],
+        meas.uv_px[keep],
+        meas.valid[keep],
+        np.arange(len(keep)),
+        meas.t,
+        meas.association,
+        extra,
+    )
 
 
-def build_reference(image, camera: Camera, cfg: ServoConfig, model: FeatureModel | None = None,
-                    object_points=None, planes_cd=None, min_features: int | None = None) -> Reference:
+def build_reference(
+    image,
+    camera: Camera,
+    cfg: ServoConfig,
+    model: FeatureModel | None = None,
+    object_points=None,
+    planes_cd=None,
+    min_features: int | None = None,
+) -> Reference:
     """Measure the reference image and attach the feature model.
 
     ``object_points``: mapping id -> 3D point in a common target frame (for PnP); ``planes_cd``:
@@ -554,8 +596,9 @@ def build_reference(image, camera: Camera, cfg: ServoConfig, model: FeatureModel
     if kind == "keypoints":
         need = max(need, 20)
     if meas.n_valid < need:
-        raise ValueError(f"reference image: found {meas.n_valid} {kind} (need at least {need}); "
-                         f"does it show the target?")
+        raise ValueError(
+            f"reference image: found {meas.n_valid} {kind} (need at least {need}); does it show the target?"
+        )
     K = len(meas)
     if model is None:
         points_t = None
@@ -579,15 +622,19 @@ def build_reference(image, camera: Camera, cfg: ServoConfig, model: FeatureModel
         pos = {fid: i for i, fid in enumerate(meas.ids)}
         missing = [fid for fid in model.ids if fid not in pos or not meas.valid[pos[fid]]]
         if missing:
-            raise ValueError(f"reference image: {len(missing)} of the configuration's {len(model.ids)} {kind} not found "
-                             f"(e.g. {missing[0]!r}); was the config written for this reference?")
+            raise ValueError(
+                f"reference image: {len(missing)} of the configuration's {len(model.ids)} {kind} not found "
+                f"(e.g. {missing[0]!r}); was the config written for this reference?"
+            )
         meas = subset_measurement(meas, [pos[fid] for fid in model.ids])
     if kind in ("lines", "regions") and model.planes_cd is None:
         # no geometry: assume a fronto-parallel plane at Z_default
         model = replace(model, planes_cd=np.tile([0.0, 0.0, 1.0, -model.Z_default], (K, 1)))
     if cfg.scheme in ("pbvs",) and model.cdTt is None and kind != "keypoints":
-        raise ValueError(f"reference image: PBVS needs the 3D geometry of the {kind} (4+ known points) "
-                         "to estimate the pose; none could be estimated")
+        raise ValueError(
+            f"reference image: PBVS needs the 3D geometry of the {kind} (4+ known points) "
+            "to estimate the pose; none could be estimated"
+        )
     return Reference(meas, model, camera, matcher)
 
 
@@ -602,8 +649,9 @@ def _plane_depths(meas: Measurement, planes) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- the step
-def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: StepState,
-               camera: Camera | None = None) -> tuple[StepResult, StepState]:
+def servo_step(
+    image, t: float, reference: Reference, cfg: ServoConfig, state: StepState, camera: Camera | None = None
+) -> tuple[StepResult, StepState]:
     """One control step from one image. Pure in (image, t, reference, cfg, state)."""
     camera = camera or reference.camera
     # OpenCV's RANSAC draws from a process-wide RNG: reseed it so that a frame's result cannot
@@ -625,11 +673,37 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
     elif cfg.scheme in ("pbvs", "hybrid"):
         min_needed = max(min_needed, 4)
 
-    def finish(status, q_dot, step=None, margin=math.nan, norm=math.nan, cTt=None, converged=False, mode="", scale=1.0,
-               new_state=None):
+    def finish(
+        status,
+        q_dot,
+        step=None,
+        margin=math.nan,
+        norm=math.nan,
+        cTt=None,
+        converged=False,
+        mode="",
+        scale=1.0,
+        new_state=None,
+    ):
         v, w = float(q_dot[0]), float(q_dot[1])
-        res = StepResult(state.k, t, status, meas, pred, v, w, cJq @ np.array([v, w]), err_px, norm, margin,
-                         n_valid, converged, cTt, mode, scale)
+        res = StepResult(
+            state.k,
+            t,
+            status,
+            meas,
+            pred,
+            v,
+            w,
+            cJq @ np.array([v, w]),
+            err_px,
+            norm,
+            margin,
+            n_valid,
+            converged,
+            cTt,
+            mode,
+            scale,
+        )
         return res, new_state
 
     if n_valid < min_needed:
@@ -653,8 +727,12 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
                     s = _points_fs(meas.values, Z, valid, weights)
                     s_star = _points_fs(ref.values, Zs, ref.valid, np.ones(K))
                 elif cfg.features == "lines":
-                    s = FeatureSet.from_lines(np.nan_to_num(meas.values), model.planes_cd, valid=tuple(map(bool, valid)),
-                                              weights=tuple(map(float, weights)))
+                    s = FeatureSet.from_lines(
+                        np.nan_to_num(meas.values),
+                        model.planes_cd,
+                        valid=tuple(map(bool, valid)),
+                        weights=tuple(map(float, weights)),
+                    )
                     s_star = FeatureSet.from_lines(ref.values, model.planes_cd, valid=tuple(map(bool, ref.valid)))
                     law = replace(law, L_from="desired")
                 else:
@@ -668,8 +746,11 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
             elif cfg.scheme == "pbvs":
                 if cTt is None or model.cdTt is None:
                     lost = state.lost_steps + 1
-                    return finish("lost" if lost <= cfg.hold_steps else "stop", np.zeros(2),
-                                  new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
+                    return finish(
+                        "lost" if lost <= cfg.hold_steps else "stop",
+                        np.zeros(2),
+                        new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0),
+                    )
                 cdTc = model.cdTt @ inv_T(cTt)
                 x_r, y_r, phi_r = robot_pose_error(cdTc, rTc)
                 pose_ok = math.hypot(x_r, y_r) < cfg.stop_pose_m and abs(phi_r) < cfg.stop_pose_rad
@@ -688,8 +769,11 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
                 cdR, ratio, j = _hybrid_geometry(model, meas, ref, camera, cTt, valid)
                 if cdR is None:
                     lost = state.lost_steps + 1
-                    return finish("lost" if lost <= cfg.hold_steps else "stop", np.zeros(2),
-                                  new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
+                    return finish(
+                        "lost" if lost <= cfg.hold_steps else "stop",
+                        np.zeros(2),
+                        new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0),
+                    )
                 Zs = _depths(model, None, K)
                 Zj = float(Zs[j] * ratio)
                 s = FeatureSet((Hybrid25DFeature.from_homography(*meas.values[j], cdR, ratio, Zj),))
@@ -698,8 +782,11 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
                 step = law(s, s_star, cJq)
     except ServoError:
         lost = state.lost_steps + 1
-        return finish("lost" if lost <= cfg.hold_steps else "stop", np.zeros(2),
-                      new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
+        return finish(
+            "lost" if lost <= cfg.hold_steps else "stop",
+            np.zeros(2),
+            new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0),
+        )
     q = np.asarray(step.q_dot, float)
     frac = float(valid.sum()) / max(int(ref.valid.sum()), 1)
     if cfg.features == "keypoints":
@@ -720,7 +807,9 @@ def servo_step(image, t: float, reference: Reference, cfg: ServoConfig, state: S
     settled = state.settled + 1 if (status == "ok" and small) else 0
     converged = settled >= cfg.settle_steps
     new_state = StepState(state.k + 1, meas, 0, settled, state.q_dot0 if state.q_dot0 is not None else q, cTt)
-    return finish(status, q, step, float(step.margin), float(step.error_norm), cTt, converged, step.mode, scale, new_state)
+    return finish(
+        status, q, step, float(step.margin), float(step.error_norm), cTt, converged, step.mode, scale, new_state
+    )
 
 
 def _hybrid_geometry(model: FeatureModel, meas: Measurement, ref: Measurement, camera: Camera, cTt, valid):
@@ -729,7 +818,7 @@ def _hybrid_geometry(model: FeatureModel, meas: Measurement, ref: Measurement, c
     The point is the valid one nearest to the centroid of the reference points. The rotation
     and the depth ratio come from the plane homography (normal from the model when known).
     """
-    from vision import decompose_homography, estimate_homography
+    from vservo.vision import decompose_homography, estimate_homography
 
     ok = valid.copy()
     if ok.sum() < 4:

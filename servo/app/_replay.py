@@ -3,7 +3,7 @@ r"""Offline replay: the servo step of ``teach`` run on recorded frames (video, i
 Frame sources (:func:`open_source`) yield :class:`Frame` objects in stream order: the RGB image
 (or ``None`` with a reason when the frame could not be decoded), its time ``t`` [s] and a
 ``source`` label (file name or frame time). Each decodable frame of the right size goes through
-:func:`servo.app._pipeline.servo_step` — the very function the teach loop calls — with the state
+:func:`vservo.servo.app._pipeline.servo_step` — the very function the teach loop calls — with the state
 threaded from frame to frame, so that replaying a teach run's saved frames with its
 ``config.toml`` reproduces its servo-phase commands bit for bit.
 
@@ -21,28 +21,40 @@ message time (``header.stamp``, or the record time when the stamp is zero), from
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time
 import tomllib
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import numpy as np
 
-from vision import Camera, load_camera
+from vservo.vision import Camera, load_camera
 
 from ._draw import annotate, fmt_cmd
 from ._pipeline import FeatureModel, Reference, ServoConfig, StepResult, StepState, build_reference, servo_step
 from ._runfolder import CsvLog, RunFolder, VideoOut, read_log
 
 __all__ = [
-    "BAG_SUFFIXES", "IMAGE_SUFFIXES", "LOG_COLUMNS", "Frame", "FrameSource", "InputError", "ReplayOptions",
-    "camera_from_camera_info", "decode_image_message", "default_config", "load_replay_config", "open_source",
-    "replay_frames", "run_replay",
+    "BAG_SUFFIXES",
+    "IMAGE_SUFFIXES",
+    "LOG_COLUMNS",
+    "Frame",
+    "FrameSource",
+    "InputError",
+    "ReplayOptions",
+    "camera_from_camera_info",
+    "decode_image_message",
+    "default_config",
+    "load_replay_config",
+    "open_source",
+    "replay_frames",
+    "run_replay",
 ]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm", ".pnm")
@@ -51,9 +63,28 @@ IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 
 LOG_COLUMNS = [
-    "frame", "source", "t", "status", "v", "omega", "vx", "vy", "vz", "wx", "wy", "wz",
-    "feature_error_px", "margin", "n_features", "n_reference", "error_norm", "saturation", "step_status",
-    "converged", "mode", "detail",
+    "frame",
+    "source",
+    "t",
+    "status",
+    "v",
+    "omega",
+    "vx",
+    "vy",
+    "vz",
+    "wx",
+    "wy",
+    "wz",
+    "feature_error_px",
+    "margin",
+    "n_features",
+    "n_reference",
+    "error_norm",
+    "saturation",
+    "step_status",
+    "converged",
+    "mode",
+    "detail",
 ]
 
 #: a forward-looking camera at the robot origin (camera z = robot x, camera x = -robot y), used
@@ -99,7 +130,13 @@ class FrameSource:
         pass
 
     def describe(self) -> dict:
-        return {"path": str(self.path), "kind": self.kind, "frames_announced": self.length, "fps": self.fps, **self.info}
+        return {
+            "path": str(self.path),
+            "kind": self.kind,
+            "frames_announced": self.length,
+            "fps": self.fps,
+            **self.info,
+        }
 
 
 def _read_image_file(path: Path) -> tuple[np.ndarray | None, str]:
@@ -140,8 +177,10 @@ class FolderSource(FrameSource):
     def __init__(self, path: Path, dt: float, times: dict | None = None, files: list[Path] | None = None):
         super().__init__(path)
         if files is None:
-            files = sorted((p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
-                           key=lambda p: p.name)
+            files = sorted(
+                (p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
+                key=lambda p: p.name,
+            )
         if not files:
             raise InputError(f"{path}: folder has no images ({', '.join(s[1:] for s in IMAGE_SUFFIXES[:4])}, ...)")
         self.files = files
@@ -149,8 +188,11 @@ class FolderSource(FrameSource):
         self.times = times or {}
         self.length = len(files)
         self.fps = 1.0 / self.dt
-        self.info = {"time_from": "teach log" if self.times else "index * dt", "first": files[0].name,
-                     "last": files[-1].name}
+        self.info = {
+            "time_from": "teach log" if self.times else "index * dt",
+            "first": files[0].name,
+            "last": files[-1].name,
+        }
 
     def __iter__(self) -> Iterator[Frame]:
         for i, p in enumerate(self.files):
@@ -236,21 +278,31 @@ class BagSource(FrameSource):
             if topic not in images:
                 self.close()
                 have = ", ".join(sorted(images)) or "none"
-                raise InputError(f"--topic: {topic!r} is not an image topic of {path} (image topics: {have}; "
-                                 f"all topics: {all_topics})")
+                raise InputError(
+                    f"--topic: {topic!r} is not an image topic of {path} (image topics: {have}; "
+                    f"all topics: {all_topics})"
+                )
         else:
             if not images:
                 self.close()
-                raise InputError(f"{path}: bag has no sensor_msgs/Image or CompressedImage topic (topics: {all_topics})")
+                raise InputError(
+                    f"{path}: bag has no sensor_msgs/Image or CompressedImage topic (topics: {all_topics})"
+                )
             # raw images first, then the topic with the most messages
-            topic = sorted(images, key=lambda tp: (images[tp][0].msgtype != IMAGE_TYPES[0],
-                                                   -sum(c.msgcount for c in images[tp]), tp))[0]
+            topic = sorted(
+                images,
+                key=lambda tp: (images[tp][0].msgtype != IMAGE_TYPES[0], -sum(c.msgcount for c in images[tp]), tp),
+            )[0]
         self.topic = topic
         self.connections = images[topic]
         self.msgtype = self.connections[0].msgtype
         self.length = sum(c.msgcount for c in self.connections) or None
-        self.info = {"topic": topic, "msgtype": self.msgtype, "image_topics": sorted(images),
-                     "time_from": "message time"}
+        self.info = {
+            "topic": topic,
+            "msgtype": self.msgtype,
+            "image_topics": sorted(images),
+            "time_from": "message time",
+        }
         self.camera, self.info["camera_info_topic"], self.info["camera_info_note"] = self._camera_info(conns)
 
     def _camera_info(self, conns):
@@ -286,10 +338,8 @@ class BagSource(FrameSource):
             yield Frame(i, f"{ns // 10**9}.{ns % 10**9:09d}", (ns - t0) * 1e-9, img, err)
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(Exception):
             self.reader.close()
-        except Exception:
-            pass
 
 
 def _one_line(exc) -> str:
@@ -307,12 +357,18 @@ def _stamp_ns(header) -> int:
 
 
 _ENCODINGS = {  # encoding -> (channels, dtype, conversion to RGB or None)
-    "rgb8": (3, np.uint8, None), "bgr8": (3, np.uint8, cv2.COLOR_BGR2RGB), "8UC3": (3, np.uint8, cv2.COLOR_BGR2RGB),
-    "rgba8": (4, np.uint8, cv2.COLOR_RGBA2RGB), "bgra8": (4, np.uint8, cv2.COLOR_BGRA2RGB),
+    "rgb8": (3, np.uint8, None),
+    "bgr8": (3, np.uint8, cv2.COLOR_BGR2RGB),
+    "8UC3": (3, np.uint8, cv2.COLOR_BGR2RGB),
+    "rgba8": (4, np.uint8, cv2.COLOR_RGBA2RGB),
+    "bgra8": (4, np.uint8, cv2.COLOR_BGRA2RGB),
     "8UC4": (4, np.uint8, cv2.COLOR_BGRA2RGB),
-    "mono8": (1, np.uint8, cv2.COLOR_GRAY2RGB), "8UC1": (1, np.uint8, cv2.COLOR_GRAY2RGB),
-    "mono16": (1, np.uint16, cv2.COLOR_GRAY2RGB), "16UC1": (1, np.uint16, cv2.COLOR_GRAY2RGB),
-    "rgb16": (3, np.uint16, None), "bgr16": (3, np.uint16, cv2.COLOR_BGR2RGB),
+    "mono8": (1, np.uint8, cv2.COLOR_GRAY2RGB),
+    "8UC1": (1, np.uint8, cv2.COLOR_GRAY2RGB),
+    "mono16": (1, np.uint16, cv2.COLOR_GRAY2RGB),
+    "16UC1": (1, np.uint16, cv2.COLOR_GRAY2RGB),
+    "rgb16": (3, np.uint16, None),
+    "bgr16": (3, np.uint16, cv2.COLOR_BGR2RGB),
 }
 
 
@@ -489,8 +545,10 @@ def _setup(opt: ReplayOptions) -> _Setup:
     if opt.config is not None:
         cfg, model, doc = load_replay_config(opt.config)
         if opt.features is not None and opt.features != cfg.features:
-            raise InputError(f"--features: {opt.features!r} differs from the config's {cfg.features!r} "
-                             "(its feature model is for those); drop --features or --config")
+            raise InputError(
+                f"--features: {opt.features!r} differs from the config's {cfg.features!r} "
+                "(its feature model is for those); drop --features or --config"
+            )
         if opt.depth is not None:
             raise InputError("--depth: only without --config (the config's feature model gives the depths)")
         if opt.scheme is not None and opt.scheme != cfg.scheme:
@@ -501,14 +559,19 @@ def _setup(opt: ReplayOptions) -> _Setup:
         if not (math.isfinite(depth) and depth > 0):
             raise InputError(f"--depth: expected a depth > 0 m, got {opt.depth}")
         model = FeatureModel(Z_default=depth)
-    times = teach_times(Path(opt.config), Path(opt.input)) if opt.config is not None and Path(opt.input).is_dir() else {}
+    times = (
+        teach_times(Path(opt.config), Path(opt.input)) if opt.config is not None and Path(opt.input).is_dir() else {}
+    )
     source = open_source(opt.input, topic=opt.topic, dt=cfg.dt, times=times)
     try:
         if opt.camera is not None:
             camera, camera_from = load_camera(opt.camera), str(opt.camera)
             if source.camera is not None and source.camera.size != camera.size:
-                warnings.warn(f"--camera {opt.camera} is {camera.width}x{camera.height} but the bag's CameraInfo "
-                              f"is {source.camera.width}x{source.camera.height}; using --camera", stacklevel=2)
+                warnings.warn(
+                    f"--camera {opt.camera} is {camera.width}x{camera.height} but the bag's CameraInfo "
+                    f"is {source.camera.width}x{source.camera.height}; using --camera",
+                    stacklevel=2,
+                )
         elif source.camera is not None:
             camera, camera_from = source.camera, f"CameraInfo {source.info.get('camera_info_topic')}"
         elif isinstance(doc.get("camera"), dict):
@@ -519,8 +582,9 @@ def _setup(opt: ReplayOptions) -> _Setup:
             camera_from = f"{opt.config} [camera]"
         else:
             note = f" ({source.info['camera_info_note']})" if source.info.get("camera_info_note") else ""
-            raise InputError(f"--camera: required: neither {opt.input}{note} nor a --config [camera] table "
-                             "gives the calibration")
+            raise InputError(
+                f"--camera: required: neither {opt.input}{note} nor a --config [camera] table gives the calibration"
+            )
         frames = iter(source)
         first, skipped = None, []
         for fr in frames:  # the first decodable frame fixes the size (the frames before are unreadable)
@@ -535,12 +599,16 @@ def _setup(opt: ReplayOptions) -> _Setup:
             raise InputError(f"{opt.input}: no frame could be decoded ({first.error})")
         h, w = first.image.shape[:2]
         if (w, h) != camera.size:
-            raise InputError(f"--camera: the calibration ({camera_from}) is {camera.width}x{camera.height} but the "
-                             f"frames of {opt.input} are {w}x{h}")
+            raise InputError(
+                f"--camera: the calibration ({camera_from}) is {camera.width}x{camera.height} but the "
+                f"frames of {opt.input} are {w}x{h}"
+            )
         ref_rgb = _read_rgb(opt.reference, "--reference")
         if ref_rgb.shape[:2] != (camera.height, camera.width):
-            raise InputError(f"--reference: {opt.reference} is {ref_rgb.shape[1]}x{ref_rgb.shape[0]} but the "
-                             f"calibration ({camera_from}) is {camera.width}x{camera.height}")
+            raise InputError(
+                f"--reference: {opt.reference} is {ref_rgb.shape[1]}x{ref_rgb.shape[0]} but the "
+                f"calibration ({camera_from}) is {camera.width}x{camera.height}"
+            )
         try:
             reference = build_reference(ref_rgb, camera, cfg, model)
         except ValueError as exc:
@@ -564,7 +632,12 @@ def replay_frames(frames, reference: Reference, cfg: ServoConfig, camera: Camera
             yield fr, "unreadable", None, fr.error or "cannot decode the frame"
             continue
         if img.shape[:2] != (camera.height, camera.width):
-            yield fr, "unreadable", None, f"frame is {img.shape[1]}x{img.shape[0]}, expected {camera.width}x{camera.height}"
+            yield (
+                fr,
+                "unreadable",
+                None,
+                f"frame is {img.shape[1]}x{img.shape[0]}, expected {camera.width}x{camera.height}",
+            )
             continue
         try:
             res, new_state = servo_step(img, fr.t, reference, cfg, state, camera)
@@ -580,19 +653,50 @@ def _row(fr: Frame, status: str, res: StepResult | None, detail: str, K: int) ->
     row = {"frame": fr.index, "source": fr.source, "t": fr.t, "status": status, "detail": detail, "n_reference": K}
     if res is None:
         nan = math.nan
-        row.update(v=nan, omega=nan, vx=nan, vy=nan, vz=nan, wx=nan, wy=nan, wz=nan, feature_error_px=nan,
-                   margin=nan, n_features=0, error_norm=nan, saturation=nan, step_status="", converged=False, mode="")
+        row.update(
+            v=nan,
+            omega=nan,
+            vx=nan,
+            vy=nan,
+            vz=nan,
+            wx=nan,
+            wy=nan,
+            wz=nan,
+            feature_error_px=nan,
+            margin=nan,
+            n_features=0,
+            error_norm=nan,
+            saturation=nan,
+            step_status="",
+            converged=False,
+            mode="",
+        )
         return row
     tw = np.asarray(res.twist, float)
-    row.update(v=res.v, omega=res.omega, vx=tw[0], vy=tw[1], vz=tw[2], wx=tw[3], wy=tw[4], wz=tw[5],
-               feature_error_px=res.feature_error_px, margin=res.margin, n_features=res.n_features,
-               error_norm=res.error_norm, saturation=res.saturation, step_status=res.status,
-               converged=res.converged, mode=res.mode)
+    row.update(
+        v=res.v,
+        omega=res.omega,
+        vx=tw[0],
+        vy=tw[1],
+        vz=tw[2],
+        wx=tw[3],
+        wy=tw[4],
+        wz=tw[5],
+        feature_error_px=res.feature_error_px,
+        margin=res.margin,
+        n_features=res.n_features,
+        error_norm=res.error_norm,
+        saturation=res.saturation,
+        step_status=res.status,
+        converged=res.converged,
+        mode=res.mode,
+    )
     return row
 
 
-def _annotated(fr: Frame, status: str, res: StepResult | None, detail: str, reference: Reference, cfg: ServoConfig,
-               camera: Camera) -> np.ndarray:
+def _annotated(
+    fr: Frame, status: str, res: StepResult | None, detail: str, reference: Reference, cfg: ServoConfig, camera: Camera
+) -> np.ndarray:
     head = f"replay {cfg.scheme}/{cfg.features}  frame {fr.index}  t {fr.t:.2f} s"
     if res is None:
         img = fr.image
@@ -603,13 +707,20 @@ def _annotated(fr: Frame, status: str, res: StepResult | None, detail: str, refe
         return annotate(bgr, lines=[head, detail[:70]], status=status)
     bgr = cv2.cvtColor(fr.image, cv2.COLOR_RGB2BGR)
     tw = res.twist
-    return annotate(bgr, measurement=res.measurement, reference=reference.measurement,
-                    predicted_uv_px=res.predicted_uv_px, status=status,
-                    lines=[head,
-                           f"error {res.feature_error_px:.2f} px  margin {res.margin:.2f}  "
-                           f"{res.n_features}/{len(reference.measurement)} features",
-                           fmt_cmd(res.v, res.omega),
-                           "twist v " + " ".join(f"{x:+.3f}" for x in tw[:3]) + "  w " + " ".join(f"{x:+.3f}" for x in tw[3:])])
+    return annotate(
+        bgr,
+        measurement=res.measurement,
+        reference=reference.measurement,
+        predicted_uv_px=res.predicted_uv_px,
+        status=status,
+        lines=[
+            head,
+            f"error {res.feature_error_px:.2f} px  margin {res.margin:.2f}  "
+            f"{res.n_features}/{len(reference.measurement)} features",
+            fmt_cmd(res.v, res.omega),
+            "twist v " + " ".join(f"{x:+.3f}" for x in tw[:3]) + "  w " + " ".join(f"{x:+.3f}" for x in tw[3:]),
+        ],
+    )
 
 
 def run_replay(opt: ReplayOptions) -> dict:
@@ -627,14 +738,31 @@ def run_replay(opt: ReplayOptions) -> dict:
     video = VideoOut(run.file("video.mp4", "video"), src.fps or 1.0 / cfg.dt) if opt.video else None
     counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0}
     summary = {
-        "frames": 0, "frames_ok": 0, "frames_partial": 0, "frames_lost": 0, "frames_unreadable": 0, "fps": math.nan,
+        "frames": 0,
+        "frames_ok": 0,
+        "frames_partial": 0,
+        "frames_lost": 0,
+        "frames_unreadable": 0,
+        "fps": math.nan,
         "seed": int(s.doc.get("run", {}).get("seed", 0)) if s.doc else 0,
-        "input": src.describe(), "reference": str(opt.reference), "camera": camera.to_dict(),
-        "camera_from": s.camera_from, "config": str(opt.config) if opt.config else None,
-        "scheme": cfg.scheme, "features": cfg.features, "n_reference_features": K, "interrupted": False,
+        "input": src.describe(),
+        "reference": str(opt.reference),
+        "camera": camera.to_dict(),
+        "camera_from": s.camera_from,
+        "config": str(opt.config) if opt.config else None,
+        "scheme": cfg.scheme,
+        "features": cfg.features,
+        "n_reference_features": K,
+        "interrupted": False,
     }
-    bar = tqdm(total=src.length if opt.max_frames is None else min(src.length or opt.max_frames, opt.max_frames),
-               disable=not opt.progress, file=sys.stderr, unit="frame", dynamic_ncols=True, desc="replay")
+    bar = tqdm(
+        total=src.length if opt.max_frames is None else min(src.length or opt.max_frames, opt.max_frames),
+        disable=not opt.progress,
+        file=sys.stderr,
+        unit="frame",
+        dynamic_ncols=True,
+        desc="replay",
+    )
     first_unreadable, first_lost, converged_at, last = [], [], None, None
     n = 0
     t_loop = time.perf_counter()
@@ -673,16 +801,24 @@ def run_replay(opt: ReplayOptions) -> dict:
         if video is not None:
             video.close()
         src.close()
-        summary.update({
-            "frames": n, "frames_ok": counts["ok"], "frames_partial": counts["partial"],
-            "frames_lost": counts["lost"], "frames_unreadable": counts["unreadable"],
-            "fps": n / wall if wall > 0 and n else math.nan, "loop_time_s": wall,
-            "wall_time_s": time.perf_counter() - t_start,
-            "first_converged_frame": converged_at, "lost_frames": first_lost, "unreadable_frames": first_unreadable,
-            "final_feature_error_px": float(last.feature_error_px) if last is not None else math.nan,
-            "final_margin": float(last.margin) if last is not None else math.nan,
-            "input": src.describe(),
-        })
+        summary.update(
+            {
+                "frames": n,
+                "frames_ok": counts["ok"],
+                "frames_partial": counts["partial"],
+                "frames_lost": counts["lost"],
+                "frames_unreadable": counts["unreadable"],
+                "fps": n / wall if wall > 0 and n else math.nan,
+                "loop_time_s": wall,
+                "wall_time_s": time.perf_counter() - t_start,
+                "first_converged_frame": converged_at,
+                "lost_frames": first_lost,
+                "unreadable_frames": first_unreadable,
+                "final_feature_error_px": float(last.feature_error_px) if last is not None else math.nan,
+                "final_margin": float(last.margin) if last is not None else math.nan,
+                "input": src.describe(),
+            }
+        )
         if video is None:
             run.outputs.pop("video", None)
         if opt.plots and n:

@@ -26,7 +26,7 @@ class CsvLog:
     def __init__(self, path: Path, columns: list[str]):
         self.path = Path(path)
         self.columns = list(columns)
-        self._f = open(self.path, "w", newline="")
+        self._f = open(self.path, "w", newline="")  # noqa: SIM115 (closed by close(); a log lives across steps)
         self._w = csv.writer(self._f)
         self._w.writerow(self.columns)
         self._f.flush()

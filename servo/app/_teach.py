@@ -13,12 +13,13 @@ The run (:func:`run_teach`):
    target is seen.
 3. **Handoff** once the profile is finished and every reference feature is seen and matched
    with a positive stability margin (logged as ``handoff``).
-4. **Servo** with :func:`servo.app._pipeline.servo_step` until converged, a time-out or a safe
+4. **Servo** with :func:`vservo.servo.app._pipeline.servo_step` until converged, a time-out or a safe
    stop (features lost beyond the hold policy).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import sys
@@ -29,9 +30,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from control import DiffDrive, MPCTracker, path_between_poses, tracking_error, unicycle_step, velocity_profile
-from scenes import Dots, Poster, Scene, Tag, render
-from vision import (
+from vservo.control import DiffDrive, MPCTracker, path_between_poses, tracking_error, unicycle_step, velocity_profile
+from vservo.scenes import Dots, Poster, Scene, Tag, render
+from vservo.vision import (
     Camera,
     KeypointMatcher,
     detect_dots,
@@ -57,8 +58,26 @@ from ._runfolder import CsvLog, RunFolder, VideoOut
 __all__ = ["TeachOptions", "TeachError", "run_teach", "estimate_camera_pose", "planar_pose", "reference_from_scene"]
 
 LOG_COLUMNS = [
-    "step", "t", "phase", "x", "y", "phi", "x_est", "y_est", "phi_est", "v", "omega", "feature_error_px",
-    "margin", "n_features", "status", "error_norm", "saturation", "x_ref", "y_ref", "localized",
+    "step",
+    "t",
+    "phase",
+    "x",
+    "y",
+    "phi",
+    "x_est",
+    "y_est",
+    "phi_est",
+    "v",
+    "omega",
+    "feature_error_px",
+    "margin",
+    "n_features",
+    "status",
+    "error_norm",
+    "saturation",
+    "x_ref",
+    "y_ref",
+    "localized",
 ]
 
 
@@ -106,8 +125,14 @@ def planar_pose(wTr) -> tuple[float, float, float]:
 
 def default_features(scene: Scene) -> str:
     kinds = {t.kind for t in scene.targets}
-    for kind, feat in (("dots", "dots"), ("tag", "tags"), ("frame", "lines"), ("tape", "lines"),
-                       ("region", "regions"), ("poster", "keypoints")):
+    for kind, feat in (
+        ("dots", "dots"),
+        ("tag", "tags"),
+        ("frame", "lines"),
+        ("tape", "lines"),
+        ("region", "regions"),
+        ("poster", "keypoints"),
+    ):
         if kind in kinds:
             return feat
     raise ValueError(f"scene {scene.name!r}: has no targets to servo on")
@@ -171,9 +196,11 @@ def _pnp_world(P_w, uv, camera, how, wTc_pred=None):
         return None, "none", math.nan
     best = sols[0]
     if wTc_pred is not None and len(sols) > 1 and sols[1].reproj_px < 2.0 * max(sols[0].reproj_px, 0.05):
+
         def dist(sol):
             wTc = wTf @ inv_T(sol.cTt)
             return np.linalg.norm(wTc[:3, 3] - wTc_pred[:3, 3]) + 0.5 * np.linalg.norm(wTc[:3, 2] - wTc_pred[:3, 2])
+
         best = min(sols[:2], key=dist)
     return wTf @ inv_T(best.cTt), how, best.reproj_px
 
@@ -207,8 +234,10 @@ def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) 
     wTcd, how, err = estimate_camera_pose(image, camera, scene)
     if wTcd is None:
         kinds = sorted({t.kind for t in scene.targets})
-        raise ValueError(f"reference image: no known target of scene {scene.name!r} found ({', '.join(kinds)}); "
-                         "cannot tell where the goal is")
+        raise ValueError(
+            f"reference image: no known target of scene {scene.name!r} found ({', '.join(kinds)}); "
+            "cannot tell where the goal is"
+        )
     base = build_reference(image, camera, replace(cfg, scheme="ibvs"), min_features=1)
     meas = base.measurement
     truth = scene.truth(wTcd, camera)
@@ -223,7 +252,9 @@ def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) 
             if kind == "tags":
                 p = cand.get(fid)
             else:
-                d = [(np.linalg.norm(p["uv_px"] - meas.uv_px[i]), p) for p in cand.values() if p["id"].startswith("dot")]
+                d = [
+                    (np.linalg.norm(p["uv_px"] - meas.uv_px[i]), p) for p in cand.values() if p["id"].startswith("dot")
+                ]
                 p = min(d, key=lambda x: x[0])[1] if d else None
                 if p is not None and np.linalg.norm(p["uv_px"] - meas.uv_px[i]) > 4.0:
                     p = None
@@ -314,9 +345,8 @@ def _ray_plane(wTcd, ray_c, target):
         return None
     P = o + s * d
     P_t = inv_T(target.wTt)[:3, :3] @ P + inv_T(target.wTt)[:3, 3]
-    if isinstance(target, Poster):
-        if abs(P_t[0]) > target.width / 2 - 1e-3 or abs(P_t[1]) > target.height / 2 - 1e-3:
-            return None
+    if isinstance(target, Poster) and (abs(P_t[0]) > target.width / 2 - 1e-3 or abs(P_t[1]) > target.height / 2 - 1e-3):
+        return None
     return P
 
 
@@ -328,7 +358,7 @@ def approach_path(q_start, pregoal, goal, step: float = 0.01):
     pre-goal: a unicycle cannot remove a lateral offset once it stands still. Both pieces are
     sampled every ``step`` m and joined by one C² interpolating spline.
     """
-    from control import SplinePath
+    from vservo.control import SplinePath
 
     curve = path_between_poses(q_start, pregoal)
     n = max(int(curve.length / step), 8)
@@ -343,7 +373,6 @@ def approach_path(q_start, pregoal, goal, step: float = 0.01):
     return SplinePath(pts[keep])
 
 
-
 class _Interrupted(Exception):
     pass
 
@@ -352,9 +381,17 @@ def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overri
     """The servo configuration of a teach run: the scene's robot and camera mount."""
     rb = scene.robot
     return ServoConfig.defaults_for(
-        scheme, features, dt=dt, wheel_radius=rb.wheel_radius, wheel_base=rb.wheel_base,
-        wheel_speed_max=rb.wheel_speed_max, v_max=rb.v_max, omega_max=rb.omega_max,
-        rTc=tuple(map(tuple, scene.rig.rTc)), **(overrides or {}))
+        scheme,
+        features,
+        dt=dt,
+        wheel_radius=rb.wheel_radius,
+        wheel_base=rb.wheel_base,
+        wheel_speed_max=rb.wheel_speed_max,
+        v_max=rb.v_max,
+        omega_max=rb.omega_max,
+        rTc=tuple(map(tuple, scene.rig.rTc)),
+        **(overrides or {}),
+    )
 
 
 def run_teach(opt: TeachOptions) -> dict:
@@ -378,8 +415,10 @@ def run_teach(opt: TeachOptions) -> dict:
     else:
         ref_rgb = opt.reference_image
         if ref_rgb.shape[:2] != (camera.height, camera.width):
-            raise ValueError(f"--reference: expected a {camera.width}x{camera.height} image (the scene camera), "
-                             f"got {ref_rgb.shape[1]}x{ref_rgb.shape[0]}")
+            raise ValueError(
+                f"--reference: expected a {camera.width}x{camera.height} image (the scene camera), "
+                f"got {ref_rgb.shape[1]}x{ref_rgb.shape[0]}"
+            )
         goal_true = None
     reference, wTcd, how = reference_from_scene(ref_rgb, camera, scene, cfg)
     rTc = scene.rig.rTc
@@ -388,10 +427,20 @@ def run_teach(opt: TeachOptions) -> dict:
     pregoal = (goal[0] - opt.standoff * math.cos(goal[2]), goal[1] - opt.standoff * math.sin(goal[2]), goal[2])
 
     config = {
-        "run": {"scene": scene.name, "scene_source": scene.source, "start": list(start),
-                "start_deg": [start[0], start[1], math.degrees(start[2])], "scheme": opt.scheme, "features": features,
-                "seed": opt.seed, "standoff": opt.standoff, "odometry_noise": opt.odometry_noise,
-                "reference": "reference.png", "goal_estimated": list(goal), "goal_from": how},
+        "run": {
+            "scene": scene.name,
+            "scene_source": scene.source,
+            "start": list(start),
+            "start_deg": [start[0], start[1], math.degrees(start[2])],
+            "scheme": opt.scheme,
+            "features": features,
+            "seed": opt.seed,
+            "standoff": opt.standoff,
+            "odometry_noise": opt.odometry_noise,
+            "reference": "reference.png",
+            "goal_estimated": list(goal),
+            "goal_from": how,
+        },
         "camera": camera.to_dict(),
         "servo": cfg.to_dict(),
         "model": reference.model.to_dict(),
@@ -406,26 +455,42 @@ def run_teach(opt: TeachOptions) -> dict:
         frames_dir.mkdir(exist_ok=True)
         run.outputs["frames"] = str(frames_dir)
 
-    summary = {"converged": False, "interrupted": False, "scheme": opt.scheme, "features": features, "seed": opt.seed,
-               "scene": scene.name, "start": list(start), "goal": list(goal_true or goal), "goal_estimated": list(goal),
-               "goal_from": how, "phases": [], "steps": 0, "reason": ""}
+    summary = {
+        "converged": False,
+        "interrupted": False,
+        "scheme": opt.scheme,
+        "features": features,
+        "seed": opt.seed,
+        "scene": scene.name,
+        "start": list(start),
+        "goal": list(goal_true or goal),
+        "goal_estimated": list(goal),
+        "goal_from": how,
+        "phases": [],
+        "steps": 0,
+        "reason": "",
+    }
     old_handler = signal.getsignal(signal.SIGINT)
 
     def on_sigint(signum, frame):
         raise _Interrupted()
 
-    try:
+    with contextlib.suppress(ValueError):  # not the main thread
         signal.signal(signal.SIGINT, on_sigint)
-    except ValueError:  # not the main thread
-        pass
 
     q_true = np.array(start, float)
     q_est = q_true.copy()
     step = 0
     t = 0.0
     # disable=None: tqdm stays quiet when stderr is not a terminal (CI logs, pipes)
-    bar = tqdm(total=None, disable=True if not opt.progress else None, file=sys.stderr, unit="step",
-               dynamic_ncols=True, mininterval=0.25)
+    bar = tqdm(
+        total=None,
+        disable=True if not opt.progress else None,
+        file=sys.stderr,
+        unit="step",
+        dynamic_ncols=True,
+        mininterval=0.25,
+    )
     last = {}
     planned = None
     try:
@@ -436,8 +501,15 @@ def run_teach(opt: TeachOptions) -> dict:
 
         def plan(q_from, v_start):
             path = approach_path(q_from, pregoal, goal)
-            profile = velocity_profile(path, at_max=rb.a_max, ar_max=rb.ar_max, v_max=rb.v_max, wheel=wheel,
-                                       v_start=min(max(v_start, 0.0), 0.9 * rb.v_max), v_end=0.0)
+            profile = velocity_profile(
+                path,
+                at_max=rb.a_max,
+                ar_max=rb.ar_max,
+                v_max=rb.v_max,
+                wheel=wheel,
+                v_start=min(max(v_start, 0.0), 0.9 * rb.v_max),
+                v_end=0.0,
+            )
             traj = profile.trajectory(opt.dt)
             # the handoff may happen once the reference has passed the pre-goal (standoff from the goal)
             d_goal = np.hypot(traj.x - goal[0], traj.y - goal[1])
@@ -451,7 +523,7 @@ def run_teach(opt: TeachOptions) -> dict:
         summary["planned_time_s"] = float(profile.traversal_time)
         summary["path_length_m"] = float(path.length)
         lim, W = command_limits(cfg)
-        from servo import saturate
+        from vservo.servo import saturate
 
         handoff_state = None
         matchers = {}
@@ -468,8 +540,11 @@ def run_teach(opt: TeachOptions) -> dict:
                 d = q_meas - q_est
                 d[2] = wrap_angle(d[2])
                 # plausible (camera height as mounted) and consistent with odometry (gate)
-                if abs(wTc_est[2, 3] - rTc[2, 3]) < 0.05 and math.hypot(d[0], d[1]) < LOCALIZATION_GATE_M \
-                        and abs(d[2]) < LOCALIZATION_GATE_RAD:
+                if (
+                    abs(wTc_est[2, 3] - rTc[2, 3]) < 0.05
+                    and math.hypot(d[0], d[1]) < LOCALIZATION_GATE_M
+                    and abs(d[2]) < LOCALIZATION_GATE_RAD
+                ):
                     # a far target gives a poor pose (its error grows with the square of the range)
                     rng_m = float(np.linalg.norm(inv_T(wTc_est)[:3, 3]))
                     gain = LOCALIZATION_GAIN * min(1.0, (LOCALIZATION_FULL_RANGE_M / max(rng_m, 1e-3)) ** 2)
@@ -477,8 +552,13 @@ def run_teach(opt: TeachOptions) -> dict:
                     localized = True
             seen, unseen = (seen + 1, unseen) if localized else (0, unseen + 1)
             # re-acquired the target after flying blind on odometry: replan from the corrected pose
-            if localized and seen == REPLAN_AFTER_SEEN and last_blind >= REPLAN_MIN_BLIND and replans < 3 \
-                    and math.hypot(pregoal[0] - q_est[0], pregoal[1] - q_est[1]) > REPLAN_MIN_DIST:
+            if (
+                localized
+                and seen == REPLAN_AFTER_SEEN
+                and last_blind >= REPLAN_MIN_BLIND
+                and replans < 3
+                and math.hypot(pregoal[0] - q_est[0], pregoal[1] - q_est[1]) > REPLAN_MIN_DIST
+            ):
                 path, profile, traj, tracker, k_pre = plan(q_est, v)
                 planned_all.append(np.column_stack([traj.x, traj.y]))
                 replans += 1
@@ -519,14 +599,19 @@ def run_teach(opt: TeachOptions) -> dict:
             bar.update(1)
         planned = np.vstack(planned_all)
         np.savetxt(run.file("planned_path.csv", "planned_path"), planned, delimiter=",", header="x,y", comments="")
-        summary["phases"].append({"name": "approach", "steps": step - step0, "time_s": t - t0_phase,
-                                  "replans": replans})
+        summary["phases"].append(
+            {"name": "approach", "steps": step - step0, "time_s": t - t0_phase, "replans": replans}
+        )
         if handoff_state is None:
             summary["reason"] = "handoff criterion not met (features not all seen with a positive margin)"
             raise TeachError(summary["reason"])
-        summary["handoff"] = {"step": step, "t": t, "margin": handoff_state.margin,
-                              "feature_error_px": handoff_state.feature_error_px,
-                              "criterion": "all reference features seen and matched, stability margin > 0"}
+        summary["handoff"] = {
+            "step": step,
+            "t": t,
+            "margin": handoff_state.margin,
+            "feature_error_px": handoff_state.feature_error_px,
+            "criterion": "all reference features seen and matched, stability margin > 0",
+        }
         # ------------------------------------------------------------ servo
         t0_phase, step0 = t, step
         state = StepState()
@@ -539,16 +624,39 @@ def run_teach(opt: TeachOptions) -> dict:
             res, state = servo_step(frame.rgb, t, reference, cfg, state)
             last = {"res": res}
             rm, m = reference.measurement, res.measurement
-            flog.write_many([{"step": step, "t": t, "id": fid, "u": m.uv_px[i, 0], "v": m.uv_px[i, 1],
-                              "valid": bool(m.valid[i]), "u_ref": rm.uv_px[i, 0], "v_ref": rm.uv_px[i, 1]}
-                             for i, fid in enumerate(m.ids[:200])])
-            _log_row(logf, step, t, "servo", q_true, q_est, res.v, res.omega, res, res.saturation, math.nan, math.nan, False)
+            flog.write_many(
+                [
+                    {
+                        "step": step,
+                        "t": t,
+                        "id": fid,
+                        "u": m.uv_px[i, 0],
+                        "v": m.uv_px[i, 1],
+                        "valid": bool(m.valid[i]),
+                        "u_ref": rm.uv_px[i, 0],
+                        "v_ref": rm.uv_px[i, 1],
+                    }
+                    for i, fid in enumerate(m.ids[:200])
+                ]
+            )
+            _log_row(
+                logf, step, t, "servo", q_true, q_est, res.v, res.omega, res, res.saturation, math.nan, math.nan, False
+            )
             if video is not None:
-                video.write(annotate(frame.bgr, measurement=res.measurement, reference=reference.measurement,
-                                     predicted_uv_px=res.predicted_uv_px, status=res.status,
-                                     lines=[f"servo {opt.scheme}/{features}  step {j}",
-                                            f"error {res.feature_error_px:.2f} px  margin {res.margin:.2f}",
-                                            fmt_cmd(res.v, res.omega)]))
+                video.write(
+                    annotate(
+                        frame.bgr,
+                        measurement=res.measurement,
+                        reference=reference.measurement,
+                        predicted_uv_px=res.predicted_uv_px,
+                        status=res.status,
+                        lines=[
+                            f"servo {opt.scheme}/{features}  step {j}",
+                            f"error {res.feature_error_px:.2f} px  margin {res.margin:.2f}",
+                            fmt_cmd(res.v, res.omega),
+                        ],
+                    )
+                )
             bar.set_description(f"servo err {res.feature_error_px:.2f}px")
             bar.update(1)
             if res.converged:
@@ -572,10 +680,8 @@ def run_teach(opt: TeachOptions) -> dict:
         summary["interrupted"] = True
         summary["reason"] = "interrupted (SIGINT)"
     finally:
-        try:
+        with contextlib.suppress(ValueError):
             signal.signal(signal.SIGINT, old_handler)
-        except ValueError:
-            pass
         bar.close()
         logf.close()
         flog.close()
@@ -583,14 +689,18 @@ def run_teach(opt: TeachOptions) -> dict:
             video.close()
         gt = goal_true or goal
         res = last.get("res")
-        summary.update({
-            "steps": logf.rows, "time_s": t, "wall_time_s": time.perf_counter() - t_start,
-            "final_pose": list(q_true),
-            "final_position_error_m": float(math.hypot(q_true[0] - gt[0], q_true[1] - gt[1])),
-            "final_heading_error_deg": float(abs(math.degrees(wrap_angle(q_true[2] - gt[2])))),
-            "final_feature_error_px": float(res.feature_error_px) if res is not None else math.nan,
-            "final_margin": float(res.margin) if res is not None else math.nan,
-        })
+        summary.update(
+            {
+                "steps": logf.rows,
+                "time_s": t,
+                "wall_time_s": time.perf_counter() - t_start,
+                "final_pose": list(q_true),
+                "final_position_error_m": float(math.hypot(q_true[0] - gt[0], q_true[1] - gt[1])),
+                "final_heading_error_deg": float(abs(math.degrees(wrap_angle(q_true[2] - gt[2])))),
+                "final_feature_error_px": float(res.feature_error_px) if res is not None else math.nan,
+                "final_margin": float(res.margin) if res is not None else math.nan,
+            }
+        )
         if opt.plots:
             try:
                 from ._plots import teach_plots
@@ -610,13 +720,27 @@ def _unicycle(q, v, w, dt):
 
 
 def _log_row(logf, step, t, phase, q, q_est, v, w, res, scale, xr, yr, localized):
-    logf.write({
-        "step": step, "t": t, "phase": phase, "x": q[0], "y": q[1], "phi": q[2],
-        "x_est": q_est[0], "y_est": q_est[1], "phi_est": q_est[2], "v": v, "omega": w,
-        "feature_error_px": res.feature_error_px if res is not None else math.nan,
-        "margin": res.margin if res is not None else math.nan,
-        "n_features": res.n_features if res is not None else 0,
-        "status": res.status if res is not None else "",
-        "error_norm": res.error_norm if res is not None else math.nan,
-        "saturation": scale, "x_ref": xr, "y_ref": yr, "localized": localized,
-    })
+    logf.write(
+        {
+            "step": step,
+            "t": t,
+            "phase": phase,
+            "x": q[0],
+            "y": q[1],
+            "phi": q[2],
+            "x_est": q_est[0],
+            "y_est": q_est[1],
+            "phi_est": q_est[2],
+            "v": v,
+            "omega": w,
+            "feature_error_px": res.feature_error_px if res is not None else math.nan,
+            "margin": res.margin if res is not None else math.nan,
+            "n_features": res.n_features if res is not None else 0,
+            "status": res.status if res is not None else "",
+            "error_norm": res.error_norm if res is not None else math.nan,
+            "saturation": scale,
+            "x_ref": xr,
+            "y_ref": yr,
+            "localized": localized,
+        }
+    )

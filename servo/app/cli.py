@@ -18,7 +18,7 @@ COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach"
 
 
 def _load(name: str):
-    return importlib.import_module(f"servo.app.cmd_{name}")
+    return importlib.import_module(f".cmd_{name}", __package__)
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:
@@ -35,7 +35,6 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
         mod.add_arguments(p)
         modules[name] = mod
     return parser, modules
-
 
 
 def main(argv=None) -> int:

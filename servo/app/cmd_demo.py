@@ -14,19 +14,32 @@ HELP = "teach on the default scene from its default start, into a new run folder
 def add_arguments(p) -> None:
     p.add_argument("--out", help="run folder (default: runs/demo-<date>-<time>)")
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
-    p.add_argument("--features", choices=["dots", "tags", "lines", "regions", "keypoints"],
-                   help="features (default: dots)")
+    p.add_argument(
+        "--features", choices=["dots", "tags", "lines", "regions", "keypoints"], help="features (default: dots)"
+    )
     add_json_flag(p)
 
 
 def run(args) -> int:
-    from .cmd_teach import options_from_args, report
     from ._teach import TeachError, run_teach
+    from .cmd_teach import options_from_args, report
 
     out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
-    ns = _Args(scene="default", reference=None, start=None, scheme=args.scheme, features=args.features,
-               save_frames=False, no_video=False, standoff=0.3, dt=0.05, odometry_noise=0.01, max_steps=600, seed=0,
-               json=args.json)
+    ns = _Args(
+        scene="default",
+        reference=None,
+        start=None,
+        scheme=args.scheme,
+        features=args.features,
+        save_frames=False,
+        no_video=False,
+        standoff=0.3,
+        dt=0.05,
+        odometry_noise=0.01,
+        max_steps=600,
+        seed=0,
+        json=args.json,
+    )
     opt = options_from_args(ns, out)
     try:
         summary = run_teach(opt)
@@ -37,8 +50,11 @@ def run(args) -> int:
     code = report(summary, args.json)
     if not args.json:
         outs = summary["outputs"]
-        print("look at: " + ", ".join(Path(outs[k]).name for k in ("video", "plot_path", "plot_error", "plot_features")
-                                      if k in outs), file=sys.stderr)
+        print(
+            "look at: "
+            + ", ".join(Path(outs[k]).name for k in ("video", "plot_path", "plot_error", "plot_features") if k in outs),
+            file=sys.stderr,
+        )
     return code
 
 

@@ -22,7 +22,12 @@ def add_arguments(p) -> None:
     p.add_argument("--kind", choices=KINDS, default="tags", help="feature kind (default: tags)")
     p.add_argument("--reference", metavar="REF", help="reference image: match the features to it")
     p.add_argument("--family", default="apriltag_36h11", help="tag family (default: apriltag_36h11)")
-    p.add_argument("--polarity", choices=("dark", "light"), default="dark", help="dots/regions darker or lighter than the background")
+    p.add_argument(
+        "--polarity",
+        choices=("dark", "light"),
+        default="dark",
+        help="dots/regions darker or lighter than the background",
+    )
     p.add_argument("--color", metavar="R,G,B", help="regions: segment this RGB colour (0-255) instead of a threshold")
     p.add_argument("--annotate", metavar="OUT.png", help="write the image with what was found drawn on it")
     add_json_flag(p)
@@ -57,7 +62,7 @@ def _parse_color(text):
 
 
 def _extract(kind, img, camera, ref_meas, args, matcher=None):
-    import vision as V
+    import vservo.vision as V
 
     if kind == "dots":
         return V.measure_dots(img, camera, ref_meas, polarity=args.polarity)
@@ -73,20 +78,27 @@ def _extract(kind, img, camera, ref_meas, args, matcher=None):
 
 
 def run(args) -> int:
-    import vision as V
+    import vservo.vision as V
 
     camera = V.load_camera(args.camera)
     if args.family not in V.TAG_FAMILIES:
         raise UserError(f"--family: expected one of {sorted(V.TAG_FAMILIES)}, got {args.family!r}")
     img = _read_image(args.image, "IMG")
     if img.shape[:2] != (camera.height, camera.width):
-        log.warning("IMG is %dx%d but the calibration is %dx%d: intrinsics are scaled",
-                    img.shape[1], img.shape[0], camera.width, camera.height)
+        log.warning(
+            "IMG is %dx%d but the calibration is %dx%d: intrinsics are scaled",
+            img.shape[1],
+            img.shape[0],
+            camera.width,
+            camera.height,
+        )
         camera = camera.scaled(img.shape[1], img.shape[0])
     ref_img = _read_image(args.reference, "--reference") if args.reference else None
     if ref_img is not None and ref_img.shape[:2] != img.shape[:2]:
-        raise UserError(f"--reference {args.reference}: size {ref_img.shape[1]}x{ref_img.shape[0]} differs from IMG's "
-                        f"{img.shape[1]}x{img.shape[0]}")
+        raise UserError(
+            f"--reference {args.reference}: size {ref_img.shape[1]}x{ref_img.shape[0]} differs from IMG's "
+            f"{img.shape[1]}x{img.shape[0]}"
+        )
     kind = args.kind
     matcher = None
     ref_meas = None
@@ -103,19 +115,45 @@ def run(args) -> int:
     else:
         meas = _extract(kind, img, camera, None, args)
 
-    out = {"image": args.image, "kind": kind, "width": img.shape[1], "height": img.shape[0],
-           "points": [], "lines": [], "regions": []}
+    out = {
+        "image": args.image,
+        "kind": kind,
+        "width": img.shape[1],
+        "height": img.shape[0],
+        "points": [],
+        "lines": [],
+        "regions": [],
+    }
     ok = meas.valid
     if meas.kind == "points":
         out["points"] = [{"id": fid, "uv_px": meas.uv_px[k]} for k, fid in enumerate(meas.ids) if ok[k]]
     elif meas.kind == "lines":
-        out["lines"] = [{"id": fid, "rho": meas.values[k, 0], "theta": meas.values[k, 1], "uv_px": meas.uv_px[k],
-                         "endpoints_px": meas.extra["endpoints_px"][k]} for k, fid in enumerate(meas.ids) if ok[k]]
+        out["lines"] = [
+            {
+                "id": fid,
+                "rho": meas.values[k, 0],
+                "theta": meas.values[k, 1],
+                "uv_px": meas.uv_px[k],
+                "endpoints_px": meas.extra["endpoints_px"][k],
+            }
+            for k, fid in enumerate(meas.ids)
+            if ok[k]
+        ]
     else:
         area = meas.extra["area_px"]
-        out["regions"] = [{"id": fid, "area_px": area[k], "centroid_px": meas.uv_px[k], "a": meas.values[k, 0],
-                           "xg": meas.values[k, 1], "yg": meas.values[k, 2], "alpha": meas.values[k, 3]}
-                          for k, fid in enumerate(meas.ids) if ok[k]]
+        out["regions"] = [
+            {
+                "id": fid,
+                "area_px": area[k],
+                "centroid_px": meas.uv_px[k],
+                "a": meas.values[k, 0],
+                "xg": meas.values[k, 1],
+                "yg": meas.values[k, 2],
+                "alpha": meas.values[k, 3],
+            }
+            for k, fid in enumerate(meas.ids)
+            if ok[k]
+        ]
     out["n_features"] = len(meas)
     out["n_valid"] = meas.n_valid
     if ref_meas is not None:
@@ -124,8 +162,12 @@ def run(args) -> int:
         for k in np.nonzero(both)[0]:
             d = {"id": meas.ids[k], "ref_uv_px": ref_meas.uv_px[k], "uv_px": meas.uv_px[k]}
             if meas.kind == "lines":
-                d.update(ref_rho=ref_meas.values[k, 0], ref_theta=ref_meas.values[k, 1],
-                         rho=meas.values[k, 0], theta=meas.values[k, 1])
+                d.update(
+                    ref_rho=ref_meas.values[k, 0],
+                    ref_theta=ref_meas.values[k, 1],
+                    rho=meas.values[k, 0],
+                    theta=meas.values[k, 1],
+                )
             m.append(d)
         out["matches"] = m
         out["n_reference"] = int(ref_meas.n_valid)
@@ -137,7 +179,13 @@ def run(args) -> int:
     if args.json:
         emit_json(out)
     else:
-        log.info("%s: %d %s found (%s)", args.image, meas.n_valid, kind, "matched to the reference" if ref_meas else "no reference")
+        log.info(
+            "%s: %d %s found (%s)",
+            args.image,
+            meas.n_valid,
+            kind,
+            "matched to the reference" if ref_meas else "no reference",
+        )
         for p in out["points"]:
             log.info("  %-12s u=%8.2f v=%8.2f", p["id"], *p["uv_px"])
         for ln in out["lines"]:
@@ -174,8 +222,16 @@ def _annotate(img, meas, ref_meas, path) -> None:
                 cv2.polylines(vis, [r.contour_px.astype(np.int32).reshape(-1, 1, 2)], True, red, 1, cv2.LINE_AA)
         cv2.drawMarker(vis, (int(round(uv[0])), int(round(uv[1]))), green, cv2.MARKER_CROSS, 8, 1, cv2.LINE_AA)
         if len(meas) <= 64:
-            cv2.putText(vis, meas.ids[k], (int(uv[0]) + 4, int(uv[1]) - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, green, 1,
-                        cv2.LINE_AA)
+            cv2.putText(
+                vis,
+                meas.ids[k],
+                (int(uv[0]) + 4, int(uv[1]) - 4),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.35,
+                green,
+                1,
+                cv2.LINE_AA,
+            )
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), vis):
         raise UserError(f"--annotate {path}: cannot write the image")

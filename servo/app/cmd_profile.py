@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from control import DiffDrive, InfeasibleProfile, load_path, velocity_profile
+from vservo.control import DiffDrive, InfeasibleProfile, load_path, velocity_profile
 
 from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json
 
@@ -103,13 +103,31 @@ def run(args) -> int:
     path = load_path(args.path)  # ValueError names file, column, row -> exit 2
     t0 = time.perf_counter()
     try:
-        prof = velocity_profile(path, args.at_max, args.ar_max, v_max=args.v_max, wheel=wheel,
-                                v_start=args.v_start, v_end=args.v_end, ds=args.ds)
+        prof = velocity_profile(
+            path,
+            args.at_max,
+            args.ar_max,
+            v_max=args.v_max,
+            wheel=wheel,
+            v_start=args.v_start,
+            v_end=args.v_end,
+            ds=args.ds,
+        )
     except InfeasibleProfile as exc:
         dt = time.perf_counter() - t0
         if args.json:
-            emit_json({"feasible": False, "reason": str(exc), "u": exc.u, "traversal_time_s": None,
-                       "turning_points_u": [], "max_ellipse_ratio": None, "max_speed": None, "compute_time_s": dt})
+            emit_json(
+                {
+                    "feasible": False,
+                    "reason": str(exc),
+                    "u": exc.u,
+                    "traversal_time_s": None,
+                    "turning_points_u": [],
+                    "max_ellipse_ratio": None,
+                    "max_speed": None,
+                    "compute_time_s": dt,
+                }
+            )
         log.error("vservo profile: infeasible: %s", exc)
         return EXIT_FAILED
     dt = time.perf_counter() - t0
@@ -135,9 +153,11 @@ def run(args) -> int:
     if args.json:
         emit_json(result)
     else:
-        print(f"feasible: traversal time {prof.traversal_time:.4f} s over {prof.s[-1]:.3f} m, "
-              f"max speed {prof.max_speed:.4f} m/s, max ellipse ratio {prof.max_ellipse_ratio:.6f}, "
-              f"{len(prof.turning_points_u)} turning points, computed in {dt * 1e3:.1f} ms")
+        print(
+            f"feasible: traversal time {prof.traversal_time:.4f} s over {prof.s[-1]:.3f} m, "
+            f"max speed {prof.max_speed:.4f} m/s, max ellipse ratio {prof.max_ellipse_ratio:.6f}, "
+            f"{len(prof.turning_points_u)} turning points, computed in {dt * 1e3:.1f} ms"
+        )
         for k, v in outputs.items():
             print(f"{k}: {v}")
     return EXIT_OK

@@ -11,25 +11,37 @@ HELP = "replay recorded frames (video, image folder, ROS bag) through the servo 
 
 
 def add_arguments(p) -> None:
-    p.add_argument("input", metavar="INPUT",
-                   help="video file (mp4, avi, mkv, ...), folder of images (sorted by name), a single image, "
-                        "or ROS bag (ROS 1 .bag; ROS 2 folder with metadata.yaml, .mcap or .db3)")
+    p.add_argument(
+        "input",
+        metavar="INPUT",
+        help="video file (mp4, avi, mkv, ...), folder of images (sorted by name), a single image, "
+        "or ROS bag (ROS 1 .bag; ROS 2 folder with metadata.yaml, .mcap or .db3)",
+    )
     p.add_argument("--reference", required=True, metavar="IMG", help="reference image (the view at the goal)")
-    p.add_argument("--camera", metavar="CAM",
-                   help="calibration file (OpenCV or ROS camera_info YAML); default: the bag's CameraInfo, "
-                        "else the [camera] table of --config")
-    p.add_argument("--config", metavar="TOML",
-                   help="a teach run's config.toml (robot, mount, scheme, features, gains, feature model)")
+    p.add_argument(
+        "--camera",
+        metavar="CAM",
+        help="calibration file (OpenCV or ROS camera_info YAML); default: the bag's CameraInfo, "
+        "else the [camera] table of --config",
+    )
+    p.add_argument(
+        "--config",
+        metavar="TOML",
+        help="a teach run's config.toml (robot, mount, scheme, features, gains, feature model)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (log.csv, summary.json, video.mp4, plot)")
     p.add_argument("--topic", help="image topic of the bag (default: the raw image topic with the most messages)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video.mp4")
     p.add_argument("--no-plots", action="store_true", help="do not draw replay.png")
-    p.add_argument("--features", choices=["dots", "tags", "lines", "regions", "keypoints"],
-                   help="features to servo on, without --config (default dots)")
-    p.add_argument("--scheme", choices=["ibvs", "pbvs", "hybrid"],
-                   help="servo scheme (default: the config's, else ibvs)")
-    p.add_argument("--depth", type=float, metavar="Z",
-                   help="constant feature depth [m] without --config (default 1.0)")
+    p.add_argument(
+        "--features",
+        choices=["dots", "tags", "lines", "regions", "keypoints"],
+        help="features to servo on, without --config (default dots)",
+    )
+    p.add_argument(
+        "--scheme", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default: the config's, else ibvs)"
+    )
+    p.add_argument("--depth", type=float, metavar="Z", help="constant feature depth [m] without --config (default 1.0)")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
     add_json_flag(p)
 
@@ -40,17 +52,29 @@ def run(args) -> int:
     if args.max_frames is not None and args.max_frames < 1:
         raise UserError(f"--max-frames: expected >= 1, got {args.max_frames}")
     opt = ReplayOptions(
-        input=Path(args.input), reference=Path(args.reference), out=Path(args.out),
-        camera=Path(args.camera) if args.camera else None, config=Path(args.config) if args.config else None,
-        topic=args.topic, features=args.features, scheme=args.scheme, depth=args.depth,
-        video=not args.no_video, plots=not args.no_plots, progress=not args.json, max_frames=args.max_frames,
+        input=Path(args.input),
+        reference=Path(args.reference),
+        out=Path(args.out),
+        camera=Path(args.camera) if args.camera else None,
+        config=Path(args.config) if args.config else None,
+        topic=args.topic,
+        features=args.features,
+        scheme=args.scheme,
+        depth=args.depth,
+        video=not args.no_video,
+        plots=not args.no_plots,
+        progress=not args.json,
+        max_frames=args.max_frames,
     )
     summary = run_replay(opt)
     if args.json:
         emit_json(summary)
     else:
-        print(f"replay: {summary['frames']} frames ({summary['frames_ok']} ok, {summary['frames_partial']} partial, "
-              f"{summary['frames_lost']} lost, {summary['frames_unreadable']} unreadable) at "
-              f"{summary['fps']:.0f} frames/s", file=sys.stderr)
+        print(
+            f"replay: {summary['frames']} frames ({summary['frames_ok']} ok, {summary['frames_partial']} partial, "
+            f"{summary['frames_lost']} lost, {summary['frames_unreadable']} unreadable) at "
+            f"{summary['fps']:.0f} frames/s",
+            file=sys.stderr,
+        )
         print(f"outputs in {Path(summary['outputs']['summary']).parent}/", file=sys.stderr)
     return 130 if summary.get("interrupted") else EXIT_OK

@@ -26,7 +26,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import dataclasses
 
-    from servo._sim import load_sim_config, simulate
+    from vservo.servo._sim import load_sim_config, simulate
 
     cfg = load_sim_config(args.config)  # ValueError naming the key -> exit 2
     if args.seed is not None:
@@ -39,7 +39,11 @@ def run(args) -> int:
     else:
         log.info(
             "%s after %d steps (%s): |e| = %.3g, position error %.3g m, rotation error %.3g rad",
-            "converged" if res.converged else "NOT converged", res.steps, res.reason,
-            res.final_error_norm, res.final_position_error_m, res.final_rotation_error_rad,
+            "converged" if res.converged else "NOT converged",
+            res.steps,
+            res.reason,
+            res.final_error_norm,
+            res.final_position_error_m,
+            res.final_rotation_error_rad,
         )
     return EXIT_OK if res.converged else EXIT_FAILED

@@ -17,7 +17,9 @@ def add_arguments(p) -> None:
     p.add_argument("--pose", help="robot pose x,y,phi_deg (default: the scene's goal)")
     p.add_argument("--out", required=True, help="output image (PNG recommended)")
     p.add_argument("--size", help="image size WxH (default: the scene camera's)")
-    p.add_argument("--camera-out", help="also write the camera calibration (OpenCV YAML; .ros.yaml or --ros for camera_info)")
+    p.add_argument(
+        "--camera-out", help="also write the camera calibration (OpenCV YAML; .ros.yaml or --ros for camera_info)"
+    )
     p.add_argument("--ros", action="store_true", help="write --camera-out as ROS camera_info YAML")
     p.add_argument("--truth-out", help="also write the ground truth as JSON")
     add_json_flag(p)
@@ -27,13 +29,15 @@ def truth_json(truth: dict) -> dict:
     return {
         "points": [{"id": p["id"], "uv_px": p["uv_px"], "Z": p["Z"]} for p in truth["points"]],
         "lines": [{"id": ln["id"], "rho": ln["rho"], "theta": ln["theta"]} for ln in truth["lines"]],
-        "regions": [{"id": r["id"], "area_px": r["area_px"], "centroid_px": r["centroid_px"]} for r in truth["regions"]],
+        "regions": [
+            {"id": r["id"], "area_px": r["area_px"], "centroid_px": r["centroid_px"]} for r in truth["regions"]
+        ],
     }
 
 
 def run(args) -> int:
-    from scenes import load_scene, render
-    from vision import save_camera
+    from vservo.scenes import load_scene, render
+    from vservo.vision import save_camera
 
     scene = load_scene(args.scene)
     q = parse_pose(args.pose) if args.pose else scene.goal
@@ -48,8 +52,16 @@ def run(args) -> int:
     if not cv2.imwrite(str(out_path), frame.bgr):
         raise UserError(f"--out: cannot write {args.out!r}")
     truth = truth_json(scene.truth(wTc, camera))
-    result = {"image": str(out_path), "width": camera.width, "height": camera.height, "K": camera.K,
-              "wTc": wTc, "pose": list(q), "scene": scene.name, "truth": truth}
+    result = {
+        "image": str(out_path),
+        "width": camera.width,
+        "height": camera.height,
+        "K": camera.K,
+        "wTc": wTc,
+        "pose": list(q),
+        "scene": scene.name,
+        "truth": truth,
+    }
     if args.camera_out:
         fmt = "ros" if args.ros or args.camera_out.endswith(".ros.yaml") else "opencv"
         result["camera"] = str(save_camera(camera, args.camera_out, fmt))
@@ -62,6 +74,9 @@ def run(args) -> int:
     if args.json:
         emit_json(result)
     else:
-        print(f"wrote {out_path} ({camera.width}x{camera.height}); {len(truth['points'])} points, "
-              f"{len(truth['lines'])} lines, {len(truth['regions'])} regions in view", file=sys.stderr)
+        print(
+            f"wrote {out_path} ({camera.width}x{camera.height}); {len(truth['points'])} points, "
+            f"{len(truth['lines'])} lines, {len(truth['regions'])} regions in view",
+            file=sys.stderr,
+        )
     return 0

@@ -15,14 +15,19 @@ def add_arguments(p) -> None:
     p.add_argument("--reference", help="reference image taken at the goal (default: rendered at the scene's goal)")
     p.add_argument("--start", help="start pose x,y,phi_deg (default: the scene's start)")
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
-    p.add_argument("--features", choices=["dots", "tags", "lines", "regions", "keypoints"],
-                   help="features to servo on (default: the scene's first kind: dots, tags, lines, regions, keypoints)")
+    p.add_argument(
+        "--features",
+        choices=["dots", "tags", "lines", "regions", "keypoints"],
+        help="features to servo on (default: the scene's first kind: dots, tags, lines, regions, keypoints)",
+    )
     p.add_argument("--out", required=True, help="run folder to write")
     p.add_argument("--save-frames", action="store_true", help="save servo-phase frames as lossless PNGs in frames/")
     p.add_argument("--no-video", action="store_true", help="do not write video.mp4")
     p.add_argument("--standoff", type=float, default=0.3, help="pre-goal distance behind the goal [m] (default 0.3)")
     p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
-    p.add_argument("--odometry-noise", type=float, default=0.01, help="relative std of odometry increments (default 0.01)")
+    p.add_argument(
+        "--odometry-noise", type=float, default=0.01, help="relative std of odometry increments (default 0.01)"
+    )
     p.add_argument("--max-steps", type=int, default=600, help="servo-phase step limit (default 600)")
     p.add_argument("--seed", type=int, default=0, help="random seed (odometry noise); recorded in the outputs")
     add_json_flag(p)
@@ -31,7 +36,7 @@ def add_arguments(p) -> None:
 def options_from_args(args, out: Path):
     import cv2
 
-    from scenes import load_scene
+    from vservo.scenes import load_scene
 
     from ._teach import TeachOptions
 
@@ -52,10 +57,22 @@ def options_from_args(args, out: Path):
         raise UserError(f"--odometry-noise: expected a value in [0, 1), got {args.odometry_noise}")
     if args.max_steps < 1:
         raise UserError(f"--max-steps: expected >= 1, got {args.max_steps}")
-    return TeachOptions(scene=scene, out=out, start=start, reference_image=ref,
-                        scheme=args.scheme, features=args.features, standoff=args.standoff, dt=args.dt,
-                        odometry_noise=args.odometry_noise, seed=args.seed, save_frames=args.save_frames,
-                        video=not args.no_video, max_servo_steps=args.max_steps, progress=not args.json)
+    return TeachOptions(
+        scene=scene,
+        out=out,
+        start=start,
+        reference_image=ref,
+        scheme=args.scheme,
+        features=args.features,
+        standoff=args.standoff,
+        dt=args.dt,
+        odometry_noise=args.odometry_noise,
+        seed=args.seed,
+        save_frames=args.save_frames,
+        video=not args.no_video,
+        max_servo_steps=args.max_steps,
+        progress=not args.json,
+    )
 
 
 def report(summary: dict, as_json: bool) -> int:
@@ -68,9 +85,12 @@ def report(summary: dict, as_json: bool) -> int:
             v = summary.get(key)
             return "n/a" if v is None else format(v * scale, fmt)
 
-        print(f"teach: {state} after {summary['steps']} steps ({summary.get('time_s') or 0:.1f} s simulated); "
-              f"final error {num('final_feature_error_px', '.3f')} px, {num('final_position_error_m', '.2f', 100)} cm, "
-              f"{num('final_heading_error_deg', '.2f')} deg", file=sys.stderr)
+        print(
+            f"teach: {state} after {summary['steps']} steps ({summary.get('time_s') or 0:.1f} s simulated); "
+            f"final error {num('final_feature_error_px', '.3f')} px, {num('final_position_error_m', '.2f', 100)} cm, "
+            f"{num('final_heading_error_deg', '.2f')} deg",
+            file=sys.stderr,
+        )
         print(f"outputs in {Path(summary['outputs']['summary']).parent}/", file=sys.stderr)
     if summary.get("interrupted"):
         return 130

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from control import BUILTIN_TRAJECTORIES, builtin_trajectory, load_trajectory_csv, make_tracker, track
+from vservo.control import BUILTIN_TRAJECTORIES, builtin_trajectory, load_trajectory_csv, make_tracker, track
 
 from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json, parse_pose
 
@@ -17,12 +17,28 @@ log = logging.getLogger("vservo")
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--trajectory", required=True, help=f"built-in ({', '.join(sorted(BUILTIN_TRAJECTORIES))}) or a CSV with columns t,x,y")
-    p.add_argument("--controller", choices=["mpc", "pso", "qp"], default="mpc", help="closed-form MPC, PSO-MPC or constrained MPC (OSQP)")
+    p.add_argument(
+        "--trajectory",
+        required=True,
+        help=f"built-in ({', '.join(sorted(BUILTIN_TRAJECTORIES))}) or a CSV with columns t,x,y",
+    )
+    p.add_argument(
+        "--controller",
+        choices=["mpc", "pso", "qp"],
+        default="mpc",
+        help="closed-form MPC, PSO-MPC or constrained MPC (OSQP)",
+    )
     p.add_argument("--horizon", type=int, default=4, help="prediction horizon h (default 4)")
-    p.add_argument("--ts", type=float, default=None, help="sampling period [s] (default 0.033 for built-ins, the CSV spacing otherwise)")
+    p.add_argument(
+        "--ts",
+        type=float,
+        default=None,
+        help="sampling period [s] (default 0.033 for built-ins, the CSV spacing otherwise)",
+    )
     p.add_argument("--start", default=None, help="start pose 'x,y,phi_deg' (default: the trajectory's suggested start)")
-    p.add_argument("--plant", choices=["exact", "euler"], default="exact", help="unicycle integration (default exact arcs)")
+    p.add_argument(
+        "--plant", choices=["exact", "euler"], default="exact", help="unicycle integration (default exact arcs)"
+    )
     p.add_argument("--v-max", type=float, default=1.0, help="|v| limit [m/s] (default 1)")
     p.add_argument("--omega-max", type=float, default=15.0, help="|omega| limit [rad/s] (default 15)")
     p.add_argument("--seed", type=int, default=0, help="PSO seed (default 0)")
@@ -67,17 +83,44 @@ def _plot(res, file) -> None:
 def _write_log(res, file) -> None:
     with open(file, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["step", "t", "x", "y", "phi", "x_ref", "y_ref", "phi_ref", "e1", "e2", "e3",
-                    "position_error", "v_cmd", "omega_cmd", "v", "omega", "step_time_us"])
+        w.writerow(
+            [
+                "step",
+                "t",
+                "x",
+                "y",
+                "phi",
+                "x_ref",
+                "y_ref",
+                "phi_ref",
+                "e1",
+                "e2",
+                "e3",
+                "position_error",
+                "v_cmd",
+                "omega_cmd",
+                "v",
+                "omega",
+                "step_time_us",
+            ]
+        )
         n = len(res.t)
         for k in range(n):
             if k < n - 1:
                 cmd = [*res.u_cmd[k], *res.u[k], res.step_time_s[k] * 1e6]
             else:
                 cmd = [""] * 5
-            w.writerow([k, f"{res.t[k]:.6f}", *(f"{x:.9g}" for x in res.q[k]), *(f"{x:.9g}" for x in res.q_ref[k]),
-                        *(f"{x:.9g}" for x in res.e[k]), f"{res.position_error[k]:.9g}",
-                        *(f"{x:.9g}" if x != "" else "" for x in cmd)])
+            w.writerow(
+                [
+                    k,
+                    f"{res.t[k]:.6f}",
+                    *(f"{x:.9g}" for x in res.q[k]),
+                    *(f"{x:.9g}" for x in res.q_ref[k]),
+                    *(f"{x:.9g}" for x in res.e[k]),
+                    f"{res.position_error[k]:.9g}",
+                    *(f"{x:.9g}" if x != "" else "" for x in cmd),
+                ]
+            )
             f.flush() if k % 200 == 0 else None
 
 
@@ -90,7 +133,9 @@ def run(args) -> int:
         traj, q0 = builtin_trajectory(args.trajectory, Ts=args.ts or 0.033)
     else:
         if not Path(args.trajectory).is_file():
-            raise UserError(f"--trajectory: expected {' or '.join(sorted(BUILTIN_TRAJECTORIES))} or an existing CSV file, got {args.trajectory!r}")
+            raise UserError(
+                f"--trajectory: expected {' or '.join(sorted(BUILTIN_TRAJECTORIES))} or an existing CSV file, got {args.trajectory!r}"
+            )
         traj = load_trajectory_csv(args.trajectory, Ts=args.ts)
         q0 = traj.meta["q0"]
     if args.start is not None:
@@ -101,10 +146,17 @@ def run(args) -> int:
     ctl = make_tracker(args.controller, traj, **kw)
     res = track(traj, ctl, q0, plant=args.plant, v_max=args.v_max, omega_max=args.omega_max)
     half = traj.t[-1] / 2
-    out = {**res.summary(),
-           "steady_state_max_position_error_m": res.max_position_error_after(half),
-           "controller": args.controller, "horizon": args.horizon, "steps": len(res.t) - 1,
-           "Ts": traj.Ts, "trajectory": traj.name, "start": list(q0), "outputs": {}}
+    out = {
+        **res.summary(),
+        "steady_state_max_position_error_m": res.max_position_error_after(half),
+        "controller": args.controller,
+        "horizon": args.horizon,
+        "steps": len(res.t) - 1,
+        "Ts": traj.Ts,
+        "trajectory": traj.name,
+        "start": list(q0),
+        "outputs": {},
+    }
     if args.out:
         d = Path(args.out)
         d.mkdir(parents=True, exist_ok=True)
@@ -115,10 +167,12 @@ def run(args) -> int:
     if args.json:
         emit_json(out)
     else:
-        print(f"{args.controller} h={args.horizon} on {traj.name}: rms position error {res.rms_position_error_m * 1e3:.3f} mm, "
-              f"max {res.max_position_error_m * 1e3:.3f} mm, steady state (t >= {half:.1f} s) "
-              f"{out['steady_state_max_position_error_m'] * 1e3:.3f} mm, rms heading {res.rms_heading_error_rad:.4f} rad, "
-              f"median step {res.step_time_us_median:.1f} us")
+        print(
+            f"{args.controller} h={args.horizon} on {traj.name}: rms position error {res.rms_position_error_m * 1e3:.3f} mm, "
+            f"max {res.max_position_error_m * 1e3:.3f} mm, steady state (t >= {half:.1f} s) "
+            f"{out['steady_state_max_position_error_m'] * 1e3:.3f} mm, rms heading {res.rms_heading_error_rad:.4f} rad, "
+            f"median step {res.step_time_us_median:.1f} us"
+        )
         for k, v in out["outputs"].items():
             print(f"{k}: {v}")
     return EXIT_OK if ok else EXIT_FAILED

@@ -10,11 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from vision import load_camera
+from vservo.vision import load_camera
 
 
 def _vservo(*args):
-    return subprocess.run([sys.executable, "-m", "servo.app.cli", *args], capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "vservo.servo.app.cli", *args], capture_output=True, text=True, timeout=300
+    )
 
 
 def test_scenes_json():
@@ -31,8 +33,20 @@ def test_scenes_json():
 def test_snapshot_json_truth_and_camera(tmp_path):
     out = tmp_path / "img.png"
     cam = tmp_path / "cam.yaml"
-    r = _vservo("snapshot", "--scene", "default", "--pose", "2.0,0.05,3", "--out", str(out), "--size", "320x240",
-                "--camera-out", str(cam), "--json")
+    r = _vservo(
+        "snapshot",
+        "--scene",
+        "default",
+        "--pose",
+        "2.0,0.05,3",
+        "--out",
+        str(out),
+        "--size",
+        "320x240",
+        "--camera-out",
+        str(cam),
+        "--json",
+    )
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)  # stdout is exactly one JSON object
     assert (doc["width"], doc["height"]) == (320, 240)

@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import math
+
 import numpy as np
 import pytest
 
-from servo.app._pipeline import FeatureModel, ServoConfig, StepState, _border_weights, servo_step
+from vservo.servo.app._pipeline import FeatureModel, ServoConfig, StepState, _border_weights, servo_step
 
 pytestmark = pytest.mark.render
 
 
 @pytest.fixture(scope="module")
 def setup():
-    from scenes import load_scene, render
-    from servo.app._teach import reference_from_scene, servo_config_for
+    from vservo.scenes import load_scene, render
+    from vservo.servo.app._teach import reference_from_scene, servo_config_for
 
     scene = load_scene("default")
     cfg = servo_config_for(scene, "ibvs", "dots", 0.05)
@@ -23,7 +24,7 @@ def setup():
 
 
 def test_step_is_pure(setup):
-    from scenes import render
+    from vservo.scenes import render
 
     scene, cfg, ref = setup
     img = render(scene, scene.rig.wTc((2.05, 0.01, 0.02))).rgb
@@ -36,8 +37,8 @@ def test_step_is_pure(setup):
 
 def test_partial_view_slows_down_and_predicts_the_lost_features():
     """Tags scene, turning right on the spot: tag corners leave the image on the left."""
-    from scenes import load_scene, render
-    from servo.app._teach import reference_from_scene, servo_config_for
+    from vservo.scenes import load_scene, render
+    from vservo.servo.app._teach import reference_from_scene, servo_config_for
 
     scene = load_scene("tags")
     cfg = servo_config_for(scene, "ibvs", "tags", 0.05)
@@ -57,7 +58,9 @@ def test_partial_view_slows_down_and_predicts_the_lost_features():
     # or beyond it
     truth = scene.truth(scene.rig.wTc(q), scene.camera, margin=-400)  # margin < 0: outside too
     P = {p["id"]: p["uv_px"] for p in truth["points"]}
-    err = [np.linalg.norm(uv - P[fid]) for fid, uv in zip(np.array(res.measurement.ids)[lost], res.predicted_uv_px[lost])]
+    err = [
+        np.linalg.norm(uv - P[fid]) for fid, uv in zip(np.array(res.measurement.ids)[lost], res.predicted_uv_px[lost])
+    ]
     assert max(err) < 2.0, err
     assert min(res.predicted_uv_px[lost][:, 0]) < 100  # they are the ones on the left
 
@@ -72,11 +75,11 @@ def test_lost_holds_then_stops(setup):
         statuses.append(res.status)
         assert res.v == 0.0 and res.omega == 0.0  # never drives blind
     assert statuses[: cfg.hold_steps] == ["lost"] * cfg.hold_steps
-    assert statuses[cfg.hold_steps:] == ["stop", "stop"]
+    assert statuses[cfg.hold_steps :] == ["stop", "stop"]
 
 
 def test_border_weights():
-    from vision import Camera
+    from vservo.vision import Camera
 
     cam = Camera(500, 500, 319.5, 239.5, 640, 480)
     uv = np.array([[320.0, 240.0], [-0.5, 240.0], [7.0, 240.0], [320.0, 479.5 - 15.0], [np.nan, np.nan]])
@@ -99,8 +102,8 @@ def test_config_round_trip():
 
 def test_reference_dots_without_a_model_are_the_dot_target(setup):
     """No model (replay without --config): blobs of another size (tag cells, the disk) are dropped."""
-    from scenes import render
-    from servo.app._pipeline import build_reference
+    from vservo.scenes import render
+    from vservo.servo.app._pipeline import build_reference
 
     scene, cfg, _ = setup
     wTc = scene.rig.wTc(scene.goal)
@@ -109,4 +112,3 @@ def test_reference_dots_without_a_model_are_the_dot_target(setup):
     assert len(ref.measurement) == 4
     d = np.linalg.norm(ref.measurement.uv_px[:, None] - truth[None], axis=2).min(axis=1)
     assert d.max() < 0.5
-

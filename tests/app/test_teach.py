@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from servo.app._scenarios import LIMITS, MATRIX, STARTS
+from vservo.servo.app._scenarios import LIMITS, MATRIX, STARTS
 
 pytestmark = pytest.mark.render
 
@@ -24,16 +24,25 @@ CI_ROWS = [r for r in MATRIX if r[0] != "hybrid-keypoints"]
 
 
 def _vservo(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "servo.app.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "vservo.servo.app.cli", *map(str, args)], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def _run(scene, scheme, features, start, out):
-    from scenes import load_scene
-    from servo.app._teach import TeachOptions, run_teach
+    from vservo.scenes import load_scene
+    from vservo.servo.app._teach import TeachOptions, run_teach
 
-    opt = TeachOptions(scene=load_scene(scene), out=out, start=(start[0], start[1], math.radians(start[2])),
-                       scheme=scheme, features=features, video=False, plots=False, progress=False)
+    opt = TeachOptions(
+        scene=load_scene(scene),
+        out=out,
+        start=(start[0], start[1], math.radians(start[2])),
+        scheme=scheme,
+        features=features,
+        video=False,
+        plots=False,
+        progress=False,
+    )
     return run_teach(opt)
 
 
@@ -62,16 +71,37 @@ def test_teach_cli_json_and_run_folder(demo_run):
     r, out = demo_run
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)  # exactly one JSON object on stdout
-    for key in ("converged", "steps", "time_s", "final_feature_error_px", "final_position_error_m",
-                "final_heading_error_deg", "scheme", "features", "seed", "phases", "outputs"):
+    for key in (
+        "converged",
+        "steps",
+        "time_s",
+        "final_feature_error_px",
+        "final_position_error_m",
+        "final_heading_error_deg",
+        "scheme",
+        "features",
+        "seed",
+        "phases",
+        "outputs",
+    ):
         assert key in s, key
     assert [p["name"] for p in s["phases"]] == ["approach", "servo"]
     assert sum(p["steps"] for p in s["phases"]) == s["steps"]
-    for key in ("log", "summary", "config", "video", "plot_path", "plot_error", "plot_commands", "plot_features",
-                "frames", "reference"):
+    for key in (
+        "log",
+        "summary",
+        "config",
+        "video",
+        "plot_path",
+        "plot_error",
+        "plot_commands",
+        "plot_features",
+        "frames",
+        "reference",
+    ):
         assert key in s["outputs"], key
     # log.csv: a row per step, with the contract's columns
-    from servo.app._runfolder import read_log
+    from vservo.servo.app._runfolder import read_log
 
     log = read_log(out / "log.csv")
     for col in ("step", "t", "phase", "x", "y", "phi", "v", "omega", "feature_error_px", "margin", "n_features"):
@@ -95,14 +125,15 @@ def test_teach_cli_json_and_run_folder(demo_run):
 
 def test_user_reference_from_another_pose(tmp_path):
     """A reference photo taken at some other pose: the goal is estimated from it (PnP on the tag)."""
-    from scenes import load_scene, render
-    from servo.app._teach import TeachOptions, run_teach
+    from vservo.scenes import load_scene, render
+    from vservo.servo.app._teach import TeachOptions, run_teach
 
     scene = load_scene("default")
     goal = (2.2, 0.05, math.radians(3.0))
     ref = render(scene, scene.rig.wTc(goal)).rgb
-    s = run_teach(TeachOptions(scene=scene, out=tmp_path, reference_image=ref, video=False, plots=False,
-                               progress=False))
+    s = run_teach(
+        TeachOptions(scene=scene, out=tmp_path, reference_image=ref, video=False, plots=False, progress=False)
+    )
     est = s["goal_estimated"]
     assert abs(est[0] - goal[0]) < 0.005 and abs(est[1] - goal[1]) < 0.005 and abs(est[2] - goal[2]) < math.radians(0.5)
     assert s["converged"]
@@ -111,7 +142,7 @@ def test_user_reference_from_another_pose(tmp_path):
 
 
 def test_reference_without_the_target_is_bad_input(tmp_path):
-    from scenes import load_scene, render
+    from vservo.scenes import load_scene, render
 
     scene = load_scene("default")
     away = render(scene, scene.rig.wTc((1.0, 0.0, math.pi))).rgb  # looking away from the wall
@@ -124,7 +155,7 @@ def test_reference_without_the_target_is_bad_input(tmp_path):
 
 def test_reference_showing_too_little_is_bad_input(tmp_path):
     """Only part of the dots in view: the message says how many were found."""
-    from scenes import load_scene, render
+    from vservo.scenes import load_scene, render
 
     scene = load_scene("default")
     side = render(scene, scene.rig.wTc((2.3, 0.0, math.radians(-22.0)))).rgb  # tag in view, dots partly out
@@ -151,9 +182,24 @@ def test_wrong_size_reference_is_bad_input(tmp_path):
 
 def test_sigint_leaves_a_valid_log_and_summary(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "servo.app.cli", "teach", "--scene", "default", "--out", str(out),
-                             "--no-video", "--dt", "0.01"],  # small steps: a long run, certain to be cut
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vservo.servo.app.cli",
+            "teach",
+            "--scene",
+            "default",
+            "--out",
+            str(out),
+            "--no-video",
+            "--dt",
+            "0.01",
+        ],  # small steps: a long run, certain to be cut
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     log = out / "log.csv"
     t0 = time.time()
     while time.time() - t0 < 120:
@@ -163,7 +209,7 @@ def test_sigint_leaves_a_valid_log_and_summary(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    from servo.app._runfolder import read_log
+    from vservo.servo.app._runfolder import read_log
 
     rows = read_log(log)
     n = len(rows["step"])

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from control import ClothoidPath, ParametricPath, SplinePath
+from vservo.control import ClothoidPath, ParametricPath, SplinePath
 
 W8 = 2 * np.pi
 
@@ -12,8 +12,14 @@ def _fig8(u, order):
     out = []
     for d in range(order + 1):
         ph = d * np.pi / 2
-        out.append(np.column_stack([1.1 * (d == 0) + A * W8**d * np.sin(W8 * u + ph),
-                                    0.9 * (d == 0) + A * (2 * W8) ** d * np.sin(2 * W8 * u + ph)]))
+        out.append(
+            np.column_stack(
+                [
+                    1.1 * (d == 0) + A * W8**d * np.sin(W8 * u + ph),
+                    0.9 * (d == 0) + A * (2 * W8) ** d * np.sin(2 * W8 * u + ph),
+                ]
+            )
+        )
     return out
 
 

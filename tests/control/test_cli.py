@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from servo.app.cli import main
+from vservo.servo.app.cli import main
 
 
 def _run(capsys, argv):
@@ -22,8 +22,27 @@ def path_csv(tmp_path):
 
 def test_profile_json_outputs_and_exit_codes(capsys, tmp_path, path_csv):
     out_csv, png = tmp_path / "prof.csv", tmp_path / "prof.png"
-    rc, out, _ = _run(capsys, ["profile", "--path", str(path_csv), "--at-max", "1", "--ar-max", "1.5", "--v-max", "1.2",
-                               "--wheel", "0.05,0.3,40", "--out", str(out_csv), "--plot", str(png), "--json"])
+    rc, out, _ = _run(
+        capsys,
+        [
+            "profile",
+            "--path",
+            str(path_csv),
+            "--at-max",
+            "1",
+            "--ar-max",
+            "1.5",
+            "--v-max",
+            "1.2",
+            "--wheel",
+            "0.05,0.3,40",
+            "--out",
+            str(out_csv),
+            "--plot",
+            str(png),
+            "--json",
+        ],
+    )
     assert rc == 0
     d = json.loads(out)
     for key in ("feasible", "traversal_time_s", "turning_points_u", "max_ellipse_ratio", "max_speed", "compute_time_s"):
@@ -34,7 +53,9 @@ def test_profile_json_outputs_and_exit_codes(capsys, tmp_path, path_csv):
     assert header[:8] == ["u", "s", "x", "y", "kappa", "v", "u_dot", "t"]
     assert png.stat().st_size > 1000
     # infeasible -> 1, JSON says so
-    rc, out, _ = _run(capsys, ["profile", "--path", str(path_csv), "--at-max", "1", "--ar-max", "1.5", "--v-start", "5", "--json"])
+    rc, out, _ = _run(
+        capsys, ["profile", "--path", str(path_csv), "--at-max", "1", "--ar-max", "1.5", "--v-start", "5", "--json"]
+    )
     assert rc == 1 and json.loads(out)["feasible"] is False and "u=" in json.loads(out)["reason"]
     # bad input -> 2, one line naming the problem
     bad = tmp_path / "bad.csv"
@@ -46,7 +67,9 @@ def test_profile_json_outputs_and_exit_codes(capsys, tmp_path, path_csv):
 
 
 def test_track_json_and_outputs(capsys, tmp_path):
-    rc, out, _ = _run(capsys, ["track", "--trajectory", "figure8", "--controller", "mpc", "--json", "--out", str(tmp_path / "run")])
+    rc, out, _ = _run(
+        capsys, ["track", "--trajectory", "figure8", "--controller", "mpc", "--json", "--out", str(tmp_path / "run")]
+    )
     assert rc == 0
     d = json.loads(out)
     for key in ("rms_position_error_m", "max_position_error_m", "rms_heading_error_rad", "step_time_us_median"):
@@ -61,7 +84,25 @@ def test_track_json_and_outputs(capsys, tmp_path):
 
 def test_profile_output_can_be_tracked(capsys, tmp_path, path_csv):
     prof = tmp_path / "prof.csv"
-    assert _run(capsys, ["profile", "--path", str(path_csv), "--at-max", "0.5", "--ar-max", "0.5", "--v-max", "0.8", "--out", str(prof)])[0] == 0
+    assert (
+        _run(
+            capsys,
+            [
+                "profile",
+                "--path",
+                str(path_csv),
+                "--at-max",
+                "0.5",
+                "--ar-max",
+                "0.5",
+                "--v-max",
+                "0.8",
+                "--out",
+                str(prof),
+            ],
+        )[0]
+        == 0
+    )
     rc, out, _ = _run(capsys, ["track", "--trajectory", str(prof), "--controller", "qp", "--ts", "0.033", "--json"])
     assert rc == 0
     assert json.loads(out)["max_position_error_m"] < 5e-3

@@ -1,8 +1,20 @@
 import numpy as np
 import pytest
 
-from control import (B_C, DiffDrive, MPCTracker, PSOTracker, QPTracker, builtin_trajectory, error_dynamics,
-                     error_jacobians, pso_minimize, track, tracking_error, unicycle_step)
+from vservo.control import (
+    B_C,
+    DiffDrive,
+    MPCTracker,
+    PSOTracker,
+    QPTracker,
+    builtin_trajectory,
+    error_dynamics,
+    error_jacobians,
+    pso_minimize,
+    track,
+    tracking_error,
+    unicycle_step,
+)
 
 
 @pytest.fixture(scope="module")
@@ -16,8 +28,23 @@ def test_jacobians_match_finite_differences_of_the_nonlinear_error_dynamics():
         vr, wr = rng.uniform(-1, 1), rng.uniform(-3, 3)
         A, B = error_jacobians(vr, wr)
         h = 1e-6
-        Afd = np.column_stack([(error_dynamics(h * np.eye(3)[i], [0, 0], vr, wr) - error_dynamics(-h * np.eye(3)[i], [0, 0], vr, wr)) / (2 * h) for i in range(3)])
-        Bfd = np.column_stack([(error_dynamics(np.zeros(3), h * np.eye(2)[i], vr, wr) - error_dynamics(np.zeros(3), -h * np.eye(2)[i], vr, wr)) / (2 * h) for i in range(2)])
+        Afd = np.column_stack(
+            [
+                (error_dynamics(h * np.eye(3)[i], [0, 0], vr, wr) - error_dynamics(-h * np.eye(3)[i], [0, 0], vr, wr))
+                / (2 * h)
+                for i in range(3)
+            ]
+        )
+        Bfd = np.column_stack(
+            [
+                (
+                    error_dynamics(np.zeros(3), h * np.eye(2)[i], vr, wr)
+                    - error_dynamics(np.zeros(3), -h * np.eye(2)[i], vr, wr)
+                )
+                / (2 * h)
+                for i in range(2)
+            ]
+        )
         np.testing.assert_allclose(A, Afd, atol=1e-8)
         np.testing.assert_allclose(B, Bfd, atol=1e-8)
     np.testing.assert_array_equal(B_C, [[-1, 0], [0, 0], [0, -1]])
@@ -84,7 +111,9 @@ def test_euler_plant_and_diff_drive_plant(fig8):
 def test_pso_minimize_finds_a_quadratic_minimum():
     rng = np.random.default_rng(5)
     c = np.array([0.3, -0.7, 0.1])
-    res = pso_minimize(lambda X: ((X - c) ** 2 * [1, 10, 3]).sum(1), -np.ones(3), np.ones(3), rng, n_particles=30, iterations=80)
+    res = pso_minimize(
+        lambda X: ((X - c) ** 2 * [1, 10, 3]).sum(1), -np.ones(3), np.ones(3), rng, n_particles=30, iterations=80
+    )
     np.testing.assert_allclose(res.x, c, atol=1e-3)
     assert res.evaluations == 30 * 81
 
@@ -99,7 +128,12 @@ def test_pso_mpc_tracks_figure8_within_a_few_mm_and_is_seeded(fig8):
 
 def test_pso_mpc_constant_control_and_nonlinear_cost(fig8):
     traj, q0 = fig8
-    short = type(traj)(*(getattr(traj, f)[:300] for f in ("t", "x", "y", "phi", "v", "omega", "a", "alpha")), traj.Ts, traj.name, traj.meta)
+    short = type(traj)(
+        *(getattr(traj, f)[:300] for f in ("t", "x", "y", "phi", "v", "omega", "a", "alpha")),
+        traj.Ts,
+        traj.name,
+        traj.meta,
+    )
     r = track(short, PSOTracker(short, constant_control=True, seed=1), q0)
     assert r.max_position_error_after(6.0) < 5e-3
     r = track(short, PSOTracker(short, nonlinear=True, iterations=20, seed=1), q0)

@@ -1,9 +1,16 @@
 import numpy as np
 import pytest
-
-from control import (DiffDrive, ParametricPath, Unicycle,
-                     load_path_csv, load_path_toml, path_between_poses, unicycle_step)
 from _cases import clothoid_turn, figure8_path, spline8_path
+
+from vservo.control import (
+    DiffDrive,
+    ParametricPath,
+    Unicycle,
+    load_path_csv,
+    load_path_toml,
+    path_between_poses,
+    unicycle_step,
+)
 
 
 def _paths():
@@ -45,7 +52,12 @@ def test_hermite_meets_the_poses_and_curvatures():
 
 def test_arc_length_and_curvature_of_a_circle():
     R = 0.8
-    circ = ParametricPath(lambda u, o: [np.column_stack([R * np.cos(u + d * np.pi / 2), R * np.sin(u + d * np.pi / 2)]) for d in range(o + 1)], (0, 3.0))
+    circ = ParametricPath(
+        lambda u, o: [
+            np.column_stack([R * np.cos(u + d * np.pi / 2), R * np.sin(u + d * np.pi / 2)]) for d in range(o + 1)
+        ],
+        (0, 3.0),
+    )
     np.testing.assert_allclose(circ.length, 3.0 * R, atol=1e-10)
     np.testing.assert_allclose(circ.arc_length([1.0, 2.5]), [R, 2.5 * R], atol=1e-10)
     np.testing.assert_allclose(circ.curvature([0.3, 2.0]), 1 / R, atol=1e-12)
@@ -89,14 +101,17 @@ def test_csv_chord_length_and_u_column(tmp_path):
     np.testing.assert_allclose(q.knots, [0, 1, 2, 3], atol=0)
 
 
-@pytest.mark.parametrize("text,match", [
-    ("x,z\n0,0\n1,1\n", r"missing column 'y'"),
-    ("x,y\n0,0\n1,abc\n2,2\n", r"row 3, column 'y': expected a number, got 'abc'"),
-    ("x,y\n0,0\n1,nan\n", r"row 3, column 'y': expected a finite number"),
-    ("x,y\n0,0\n1,1\n1,1\n", r"row 4, columns 'x','y': point repeats"),
-    ("u,x,y\n0,0,0\n1,1,1\n1,2,2\n", r"row 4, column 'u': expected strictly increasing"),
-    ("x,y\n0,0\n", r"at least 2 data rows"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("x,z\n0,0\n1,1\n", r"missing column 'y'"),
+        ("x,y\n0,0\n1,abc\n2,2\n", r"row 3, column 'y': expected a number, got 'abc'"),
+        ("x,y\n0,0\n1,nan\n", r"row 3, column 'y': expected a finite number"),
+        ("x,y\n0,0\n1,1\n1,1\n", r"row 4, columns 'x','y': point repeats"),
+        ("u,x,y\n0,0,0\n1,1,1\n1,2,2\n", r"row 4, column 'u': expected strictly increasing"),
+        ("x,y\n0,0\n", r"at least 2 data rows"),
+    ],
+)
 def test_csv_bad_input_names_file_column_row(tmp_path, text, match):
     f = tmp_path / "bad.csv"
     f.write_text(text)
@@ -124,7 +139,9 @@ def test_unicycle_exact_arc_against_fine_integration():
             q = unicycle_step(q, v, w, 0.5 / 20000, "euler")
         np.testing.assert_allclose(unicycle_step(q0, v, w, 0.5), q, atol=2e-5)
         # exact steps compose: two halves = one whole (Euler does not)
-        np.testing.assert_allclose(unicycle_step(unicycle_step(q0, v, w, 0.25), v, w, 0.25), unicycle_step(q0, v, w, 0.5), atol=1e-12)
+        np.testing.assert_allclose(
+            unicycle_step(unicycle_step(q0, v, w, 0.25), v, w, 0.25), unicycle_step(q0, v, w, 0.5), atol=1e-12
+        )
     e2 = unicycle_step(unicycle_step(q0, 0.8, 2.5, 0.25, "euler"), 0.8, 2.5, 0.25, "euler")
     assert np.abs(e2 - unicycle_step(q0, 0.8, 2.5, 0.5, "euler")).max() > 1e-3
 

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
-
-from control import InfeasibleProfile, SplinePath, turning_points, velocity_profile
 from _cases import CASES, clothoid_turn, spline8_path
 from _reference import reference_time
+
+from vservo.control import InfeasibleProfile, SplinePath, turning_points, velocity_profile
 
 
 @pytest.fixture(scope="module", params=sorted(CASES))
@@ -17,7 +17,9 @@ def test_traversal_time_matches_independent_solver(case):
     name, path, kw, prof = case
     kw = dict(kw)
     wheel = kw.pop("wheel", None)
-    T_ref, rel_change, _ = reference_time(path, kw["at_max"], kw["ar_max"], kw.get("v_max", np.inf), wheel=wheel, n0=8000, levels=2)
+    T_ref, rel_change, _ = reference_time(
+        path, kw["at_max"], kw["ar_max"], kw.get("v_max", np.inf), wheel=wheel, n0=8000, levels=2
+    )
     assert rel_change < 1e-3, f"{name}: reference not converged ({rel_change:.2e})"
     assert abs(prof.traversal_time - T_ref) / T_ref < 5e-3, (name, prof.traversal_time, T_ref)
 
@@ -68,7 +70,9 @@ def test_turning_points_strict_flat_kink_and_boundary():
     prof = velocity_profile(p, at_max=1.0, ar_max=1.0)
     ak_nodes = np.abs(prof.kappa)
     i_max = int(np.argmax(ak_nodes))
-    assert np.isclose(ak_nodes[i_max], np.abs(p.curvature(p.u_min + np.linspace(0, 1, 20001) * (p.u_max - p.u_min))).max(), rtol=1e-3)
+    assert np.isclose(
+        ak_nodes[i_max], np.abs(p.curvature(p.u_min + np.linspace(0, 1, 20001) * (p.u_max - p.u_min))).max(), rtol=1e-3
+    )
     assert prof.max_ellipse_ratio <= 1 + 1e-6
 
 

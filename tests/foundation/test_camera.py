@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vision import CalibrationError, Camera, exp_twist, load_camera, save_camera
+from vservo.vision import CalibrationError, Camera, exp_twist, load_camera, save_camera
 
 CAM = Camera(520.0, 540.0, 330.2, 236.7, 640, 480)
 DIST = Camera(520.0, 540.0, 330.2, 236.7, 640, 480, (-0.21, 0.05, 0.001, -0.0005, 0.0))
@@ -61,7 +61,9 @@ def test_malformed_calibration_names_file_and_field(tmp_path):
     p.write_text("image_width: 640\ncamera_matrix: {rows: 3, cols: 3, data: [500, 0, 320, 0, 500, 240, 0, 0, 1]}\n")
     with pytest.raises(CalibrationError, match=r"bad.yaml: missing field 'image_height'"):
         load_camera(p)
-    p.write_text("image_width: -3\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [500, 0, 320, 0, 500, 240, 0, 0, 1]}\n")
+    p.write_text(
+        "image_width: -3\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [500, 0, 320, 0, 500, 240, 0, 0, 1]}\n"
+    )
     with pytest.raises(CalibrationError, match=r"'image_width': expected a positive integer, got -3"):
         load_camera(p)
     p.write_text("%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n")

@@ -3,7 +3,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vision import as_pose, exp_twist, inv_T, log_T, make_T, skew, thetau, thetau_to_R, twist_transform, wrap_angle
+from vservo.vision import (
+    as_pose,
+    exp_twist,
+    inv_T,
+    log_T,
+    make_T,
+    skew,
+    thetau,
+    thetau_to_R,
+    twist_transform,
+    wrap_angle,
+)
 
 finite = st.floats(-2.0, 2.0, allow_nan=False)
 twists = st.lists(finite, min_size=6, max_size=6).map(np.array)

@@ -18,7 +18,7 @@ SAMPLE = ROOT / "data" / "sample"
 
 def vservo(*args) -> tuple[int, str, str]:
     """Run ``vservo ARGS`` in-process: (exit code, stdout, stderr)."""
-    from servo.app.cli import main
+    from vservo.servo.app.cli import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -74,9 +74,21 @@ def frames_dir(tmp_path_factory, sample_frames) -> Path:
 def folder_replay(tmp_path_factory, frames_dir, sample) -> Path:
     """Replay of ``frames_dir`` with the sample's calibration and config (the lossless baseline)."""
     out = tmp_path_factory.mktemp("folder_replay")
-    rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--camera",
-                        sample / "camera.yaml", "--config", sample / "config.toml", "--out", out, "--no-video",
-                        "--no-plots", "--json")
+    rc, _, err = vservo(
+        "replay",
+        frames_dir,
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--config",
+        sample / "config.toml",
+        "--out",
+        out,
+        "--no-video",
+        "--no-plots",
+        "--json",
+    )
     assert rc == 0, err
     return out
 
@@ -85,8 +97,9 @@ def folder_replay(tmp_path_factory, frames_dir, sample) -> Path:
 def teach_run(tmp_path_factory, gl) -> Path:
     """One short rendered teach run with its servo-phase frames saved (shared by the render tests)."""
     out = tmp_path_factory.mktemp("teach") / "run"
-    rc, _, err = vservo("teach", "--scene", "default", "--out", out, "--save-frames", "--no-video",
-                        "--max-steps", "30", "--json")
+    rc, _, err = vservo(
+        "teach", "--scene", "default", "--out", out, "--save-frames", "--no-video", "--max-steps", "30", "--json"
+    )
     assert rc in (0, 1), err  # 1: not converged within 30 steps
     n_frames = len(list((out / "frames").glob("frame_*.png")))
     n_servo = sum(1 for line in (out / "log.csv").read_text().splitlines()[1:] if ",servo," in line)

@@ -4,13 +4,21 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-
 from conftest import read_rows, summary, vservo, write_pngs
 
 
 def _run(tmp_path, input_path, sample, *extra, camera=True, config=True, reference=None):
-    args = ["replay", input_path, "--reference", reference or sample / "reference.png", "--out", tmp_path / "out",
-            "--no-video", "--no-plots", "--json"]
+    args = [
+        "replay",
+        input_path,
+        "--reference",
+        reference or sample / "reference.png",
+        "--out",
+        tmp_path / "out",
+        "--no-video",
+        "--no-plots",
+        "--json",
+    ]
     if camera:
         args += ["--camera", camera if camera is not True else sample / "camera.yaml"]
     if config:
@@ -66,7 +74,7 @@ def test_folder_of_only_corrupt_images(tmp_path, sample):
 
 
 def test_calibration_size_differs_from_frames(tmp_path, sample, frames_dir):
-    from vision import load_camera, save_camera
+    from vservo.vision import load_camera, save_camera
 
     small = load_camera(sample / "camera.yaml").scaled(320, 240)
     save_camera(small, tmp_path / "small.yaml")
@@ -94,12 +102,34 @@ def test_unreadable_reference_calibration_and_config(tmp_path, sample, frames_di
     _bad(tmp_path, "cam.yaml", "camera_matrix", input_path=frames_dir, sample=sample, camera=bad_cam)
     cfg = tmp_path / "config.toml"
     cfg.write_text("[servo\nscheme = 1\n")
-    rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--camera",
-                        sample / "camera.yaml", "--config", cfg, "--out", tmp_path / "out", "--json")
+    rc, _, err = vservo(
+        "replay",
+        frames_dir,
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--config",
+        cfg,
+        "--out",
+        tmp_path / "out",
+        "--json",
+    )
     assert rc == 2 and "config.toml" in err and "TOML" in err and "Traceback" not in err
     cfg.write_text("[servo]\nscheme = 'bogus'\n")
-    rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--camera",
-                        sample / "camera.yaml", "--config", cfg, "--out", tmp_path / "out", "--json")
+    rc, _, err = vservo(
+        "replay",
+        frames_dir,
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--config",
+        cfg,
+        "--out",
+        tmp_path / "out",
+        "--json",
+    )
     assert rc == 2 and "scheme" in err and "bogus" in err and "Traceback" not in err
 
 
@@ -115,8 +145,9 @@ def test_no_calibration_at_all_and_conflicting_options(tmp_path, sample, frames_
     assert rc == 2 and "--topic" in err
 
 
-def test_frames_of_changing_size_are_unreadable_and_do_not_advance_the_state(tmp_path, sample, sample_frames,
-                                                                              folder_replay):
+def test_frames_of_changing_size_are_unreadable_and_do_not_advance_the_state(
+    tmp_path, sample, sample_frames, folder_replay
+):
     frames = list(sample_frames[:8])
     odd = cv2.resize(frames[3], (320, 240), interpolation=cv2.INTER_AREA)
     d = write_pngs(tmp_path / "mixed", frames[:3] + [odd] + frames[3:])

@@ -5,7 +5,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
 from conftest import read_rows, summary, vservo
 
 T0_NS = 1_700_000_000 * 10**9
@@ -13,9 +12,9 @@ DT_NS = 50_000_000
 
 
 def _camera():
-    from vision import load_camera
-
     from conftest import SAMPLE
+
+    from vservo.vision import load_camera
 
     return load_camera(SAMPLE / "camera.yaml")
 
@@ -36,8 +35,15 @@ def _image_msg(ts, rgb, ns, encoding, ros1):
     else:
         arr = rgb
     h, w = arr.shape[:2]
-    return Image(header=_stamp(ts, ns, ros1), height=h, width=w, encoding=encoding, is_bigendian=0,
-                 step=arr.strides[0], data=np.ascontiguousarray(arr).ravel())
+    return Image(
+        header=_stamp(ts, ns, ros1),
+        height=h,
+        width=w,
+        encoding=encoding,
+        is_bigendian=0,
+        step=arr.strides[0],
+        data=np.ascontiguousarray(arr).ravel(),
+    )
 
 
 def _compressed_msg(ts, rgb, ns):
@@ -50,11 +56,21 @@ def _info_msg(ts, cam, ns, ros1):
     CI = ts.types["sensor_msgs/msg/CameraInfo"]
     RoI = ts.types["sensor_msgs/msg/RegionOfInterest"]
     P = np.hstack([cam.K, np.zeros((3, 1))]).ravel()
-    fields = dict(D=np.zeros(5), K=cam.K.ravel(), R=np.eye(3).ravel(), P=P) if ros1 else \
-        dict(d=np.zeros(5), k=cam.K.ravel(), r=np.eye(3).ravel(), p=P)
-    return CI(header=_stamp(ts, ns, ros1), height=cam.height, width=cam.width, distortion_model="plumb_bob",
-              binning_x=0, binning_y=0, roi=RoI(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
-              **fields)
+    fields = (
+        dict(D=np.zeros(5), K=cam.K.ravel(), R=np.eye(3).ravel(), P=P)
+        if ros1
+        else dict(d=np.zeros(5), k=cam.K.ravel(), r=np.eye(3).ravel(), p=P)
+    )
+    return CI(
+        header=_stamp(ts, ns, ros1),
+        height=cam.height,
+        width=cam.width,
+        distortion_model="plumb_bob",
+        binning_x=0,
+        binning_y=0,
+        roi=RoI(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+        **fields,
+    )
 
 
 def write_ros1(path, frames, encoding="rgb8", extra_topics=()):
@@ -71,8 +87,11 @@ def write_ros1(path, frames, encoding="rgb8", extra_topics=()):
             ns = T0_NS + j * DT_NS
             w.write(im, ns, ts.serialize_ros1(_image_msg(ts, rgb, ns, encoding, True), "sensor_msgs/msg/Image"))
             for c in others:  # a distractor: a black image
-                w.write(c, ns, ts.serialize_ros1(_image_msg(ts, np.zeros_like(rgb), ns, "rgb8", True),
-                                                 "sensor_msgs/msg/Image"))
+                w.write(
+                    c,
+                    ns,
+                    ts.serialize_ros1(_image_msg(ts, np.zeros_like(rgb), ns, "rgb8", True), "sensor_msgs/msg/Image"),
+                )
     return path
 
 
@@ -96,8 +115,20 @@ def write_ros2(path, frames, compressed=False, storage="sqlite3", camera_info=Tr
 
 
 def _replay_bag(bag, out, sample, *extra):
-    rc, _, err = vservo("replay", bag, "--reference", sample / "reference.png", "--config", sample / "config.toml",
-                        "--out", out, "--no-video", "--no-plots", "--json", *extra)
+    rc, _, err = vservo(
+        "replay",
+        bag,
+        "--reference",
+        sample / "reference.png",
+        "--config",
+        sample / "config.toml",
+        "--out",
+        out,
+        "--no-video",
+        "--no-plots",
+        "--json",
+        *extra,
+    )
     assert rc == 0, err
     return read_rows(out / "log.csv")
 
@@ -138,8 +169,19 @@ def test_topic_is_chosen_by_option_and_bad_topics_are_exit_2(tmp_path, sample, s
     _same_commands(rows, read_rows(folder_replay / "log.csv"))
     rows = _replay_bag(bag, tmp_path / "r2", sample, "--topic", "/aaa/image")  # black frames
     assert {r["status"] for r in rows} == {"lost"}
-    rc, _, err = vservo("replay", bag, "--reference", sample / "reference.png", "--config", sample / "config.toml",
-                        "--out", tmp_path / "r3", "--topic", "/nope", "--json")
+    rc, _, err = vservo(
+        "replay",
+        bag,
+        "--reference",
+        sample / "reference.png",
+        "--config",
+        sample / "config.toml",
+        "--out",
+        tmp_path / "r3",
+        "--topic",
+        "/nope",
+        "--json",
+    )
     assert rc == 2 and "--topic" in err and "/camera/image_raw" in err and "Traceback" not in err
     assert not (tmp_path / "r3").exists()  # nothing written for bad input
 
@@ -158,15 +200,24 @@ def test_bag_without_camera_info_needs_camera_and_bag_without_images_is_exit_2(t
     with Writer(tmp_path / "empty", version=9) as w:
         c = w.add_connection("/chatter", "std_msgs/msg/String", typestore=ts)
         w.write(c, T0_NS, ts.serialize_cdr(ts.types["std_msgs/msg/String"](data="hi"), "std_msgs/msg/String"))
-    rc, _, err = vservo("replay", tmp_path / "empty", "--reference", sample / "reference.png", "--camera",
-                        sample / "camera.yaml", "--out", tmp_path / "r2", "--json")
+    rc, _, err = vservo(
+        "replay",
+        tmp_path / "empty",
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--out",
+        tmp_path / "r2",
+        "--json",
+    )
     assert rc == 2 and "no sensor_msgs/Image" in err and "/chatter" in err and err.count("\n") == 1
 
 
 def test_decode_image_message_encodings_and_padding():
     from rosbags.typesys import Stores, get_typestore
 
-    from servo.app._replay import decode_image_message
+    from vservo.servo.app._replay import decode_image_message
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
     Image = ts.types["sensor_msgs/msg/Image"]
@@ -178,12 +229,16 @@ def test_decode_image_message_encodings_and_padding():
         h, w = arr.shape[:2]
         rows = arr.reshape(h, -1).view(np.uint8)
         rows = np.hstack([rows, np.zeros((h, pad), np.uint8)])
-        return Image(header=hdr, height=h, width=w, encoding=enc, is_bigendian=big, step=rows.shape[1],
-                     data=rows.ravel())
+        return Image(
+            header=hdr, height=h, width=w, encoding=enc, is_bigendian=big, step=rows.shape[1], data=rows.ravel()
+        )
 
-    for enc, arr in (("rgb8", rgb), ("bgr8", rgb[:, :, ::-1]),
-                     ("rgba8", np.dstack([rgb, np.zeros((5, 7), np.uint8)])),
-                     ("bgra8", np.dstack([rgb[:, :, ::-1], np.zeros((5, 7), np.uint8)]))):
+    for enc, arr in (
+        ("rgb8", rgb),
+        ("bgr8", rgb[:, :, ::-1]),
+        ("rgba8", np.dstack([rgb, np.zeros((5, 7), np.uint8)])),
+        ("bgra8", np.dstack([rgb[:, :, ::-1], np.zeros((5, 7), np.uint8)])),
+    ):
         out, err = decode_image_message(msg(np.ascontiguousarray(arr), enc, pad=3))
         assert err == "" and np.array_equal(out, rgb), enc
     grey = rgb[:, :, 0].copy()
@@ -205,7 +260,7 @@ def test_decode_image_message_encodings_and_padding():
 def test_camera_from_camera_info_ros1_and_ros2_fields():
     from rosbags.typesys import Stores, get_typestore
 
-    from servo.app._replay import camera_from_camera_info
+    from vservo.servo.app._replay import camera_from_camera_info
 
     cam = _camera()
     for store, ros1 in ((Stores.ROS1_NOETIC, True), (Stores.ROS2_HUMBLE, False)):

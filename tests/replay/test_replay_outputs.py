@@ -8,11 +8,24 @@ import json
 import cv2
 import numpy as np
 import pytest
-
 from conftest import read_rows, summary, vservo
 
-REQUIRED = ["frame", "source", "status", "v", "omega", "feature_error_px", "margin", "n_features",
-            "vx", "vy", "vz", "wx", "wy", "wz"]
+REQUIRED = [
+    "frame",
+    "source",
+    "status",
+    "v",
+    "omega",
+    "feature_error_px",
+    "margin",
+    "n_features",
+    "vx",
+    "vy",
+    "vz",
+    "wx",
+    "wy",
+    "wz",
+]
 
 
 def test_sample_is_small_and_complete(sample):
@@ -23,8 +36,19 @@ def test_sample_is_small_and_complete(sample):
 
 def test_readme_command_replays_the_sample(tmp_path, sample):
     out = tmp_path / "replay-sample"
-    rc, stdout, err = vservo("replay", sample / "servo.mp4", "--reference", sample / "reference.png", "--camera",
-                             sample / "camera.yaml", "--config", sample / "config.toml", "--out", out, "--json")
+    rc, stdout, err = vservo(
+        "replay",
+        sample / "servo.mp4",
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--config",
+        sample / "config.toml",
+        "--out",
+        out,
+        "--json",
+    )
     assert rc == 0, err
     doc = json.loads(stdout)  # exactly one JSON object
     for k in ("frames", "frames_ok", "frames_lost", "fps", "seed", "outputs"):
@@ -64,17 +88,40 @@ def test_readme_command_replays_the_sample(tmp_path, sample):
 
 
 def test_progress_bar_and_text_summary_on_stderr(tmp_path, frames_dir, sample):
-    rc, stdout, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--camera",
-                             sample / "camera.yaml", "--config", sample / "config.toml", "--out", tmp_path / "o",
-                             "--no-video", "--no-plots")
+    rc, stdout, err = vservo(
+        "replay",
+        frames_dir,
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--config",
+        sample / "config.toml",
+        "--out",
+        tmp_path / "o",
+        "--no-video",
+        "--no-plots",
+    )
     assert rc == 0 and stdout == ""
     assert "frame/s" in err and "12 frames (12 ok" in err
 
 
 def test_without_config_defaults_drive_towards_the_target(tmp_path, frames_dir, sample, folder_replay):
-    rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--camera",
-                        sample / "camera.yaml", "--out", tmp_path / "o", "--no-video", "--no-plots", "--json",
-                        "--depth", "0.8")
+    rc, _, err = vservo(
+        "replay",
+        frames_dir,
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--out",
+        tmp_path / "o",
+        "--no-video",
+        "--no-plots",
+        "--json",
+        "--depth",
+        "0.8",
+    )
     assert rc == 0, err
     rows = read_rows(tmp_path / "o" / "log.csv")
     base = read_rows(folder_replay / "log.csv")
@@ -88,7 +135,7 @@ def test_without_config_defaults_drive_towards_the_target(tmp_path, frames_dir, 
 
 
 def _interrupting(monkeypatch, exc, after):
-    import servo.app._replay as rp
+    import vservo.servo.app._replay as rp
 
     real = rp.servo_step
     calls = {"n": 0}
@@ -103,12 +150,22 @@ def _interrupting(monkeypatch, exc, after):
 
 
 def test_interrupted_replay_keeps_rows_and_writes_summary(tmp_path, frames_dir, sample, monkeypatch):
-    from servo.app._replay import ReplayOptions, run_replay
+    from vservo.servo.app._replay import ReplayOptions, run_replay
 
     _interrupting(monkeypatch, KeyboardInterrupt(), 5)
     out = tmp_path / "o"
-    s = run_replay(ReplayOptions(frames_dir, sample / "reference.png", out, sample / "camera.yaml",
-                                 sample / "config.toml", video=True, plots=False, progress=False))
+    s = run_replay(
+        ReplayOptions(
+            frames_dir,
+            sample / "reference.png",
+            out,
+            sample / "camera.yaml",
+            sample / "config.toml",
+            video=True,
+            plots=False,
+            progress=False,
+        )
+    )
     assert s["interrupted"] and s["frames"] == 5
     assert len(read_rows(out / "log.csv")) == 5 and summary(out)["frames"] == 5
     cap = cv2.VideoCapture(str(out / "video.mp4"))
@@ -117,33 +174,64 @@ def test_interrupted_replay_keeps_rows_and_writes_summary(tmp_path, frames_dir, 
 
 
 def test_replay_dying_midway_keeps_the_rows_written(tmp_path, frames_dir, sample, monkeypatch):
-    from servo.app._replay import ReplayOptions, run_replay
+    from vservo.servo.app._replay import ReplayOptions, run_replay
 
     _interrupting(monkeypatch, MemoryError("simulated"), 7)
     out = tmp_path / "o"
     with pytest.raises(MemoryError):
-        run_replay(ReplayOptions(frames_dir, sample / "reference.png", out, sample / "camera.yaml",
-                                 sample / "config.toml", video=False, plots=False, progress=False))
+        run_replay(
+            ReplayOptions(
+                frames_dir,
+                sample / "reference.png",
+                out,
+                sample / "camera.yaml",
+                sample / "config.toml",
+                video=False,
+                plots=False,
+                progress=False,
+            )
+        )
     rows = read_rows(out / "log.csv")
     assert [r["frame"] for r in rows] == [str(i) for i in range(7)]
     assert summary(out)["error"] == "MemoryError: simulated"
 
 
 def test_a_failing_step_is_logged_and_the_replay_goes_on(tmp_path, frames_dir, sample, monkeypatch):
-    from servo.app._replay import ReplayOptions, run_replay
+    from vservo.servo.app._replay import ReplayOptions, run_replay
 
     _interrupting(monkeypatch, np.linalg.LinAlgError("SVD did not converge"), 10)
     out = tmp_path / "o"
-    s = run_replay(ReplayOptions(frames_dir, sample / "reference.png", out, sample / "camera.yaml",
-                                 sample / "config.toml", video=False, plots=False, progress=False))
+    s = run_replay(
+        ReplayOptions(
+            frames_dir,
+            sample / "reference.png",
+            out,
+            sample / "camera.yaml",
+            sample / "config.toml",
+            video=False,
+            plots=False,
+            progress=False,
+        )
+    )
     rows = read_rows(out / "log.csv")
     assert len(rows) == 12 and [r["status"] for r in rows[10:]] == ["lost", "lost"]
     assert "SVD did not converge" in rows[10]["detail"] and s["frames_lost"] == 2
 
 
 def test_calibration_from_the_config_camera_table(tmp_path, frames_dir, sample, folder_replay):
-    rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--config",
-                        sample / "config.toml", "--out", tmp_path / "o", "--no-video", "--no-plots", "--json")
+    rc, _, err = vservo(
+        "replay",
+        frames_dir,
+        "--reference",
+        sample / "reference.png",
+        "--config",
+        sample / "config.toml",
+        "--out",
+        tmp_path / "o",
+        "--no-video",
+        "--no-plots",
+        "--json",
+    )
     assert rc == 0, err
     rows = read_rows(tmp_path / "o" / "log.csv")
     assert [r["v"] for r in rows] == [r["v"] for r in read_rows(folder_replay / "log.csv")]
@@ -151,12 +239,38 @@ def test_calibration_from_the_config_camera_table(tmp_path, frames_dir, sample, 
 
 
 def test_max_frames_and_single_image(tmp_path, frames_dir, sample):
-    rc, _, err = vservo("replay", frames_dir, "--reference", sample / "reference.png", "--camera",
-                        sample / "camera.yaml", "--config", sample / "config.toml", "--out", tmp_path / "o",
-                        "--no-video", "--no-plots", "--json", "--max-frames", "4")
+    rc, _, err = vservo(
+        "replay",
+        frames_dir,
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--config",
+        sample / "config.toml",
+        "--out",
+        tmp_path / "o",
+        "--no-video",
+        "--no-plots",
+        "--json",
+        "--max-frames",
+        "4",
+    )
     assert rc == 0 and len(read_rows(tmp_path / "o" / "log.csv")) == 4
-    rc, _, err = vservo("replay", frames_dir / "frame_000002.png", "--reference", sample / "reference.png",
-                        "--camera", sample / "camera.yaml", "--config", sample / "config.toml", "--out",
-                        tmp_path / "p", "--no-video", "--no-plots", "--json")
+    rc, _, err = vservo(
+        "replay",
+        frames_dir / "frame_000002.png",
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--config",
+        sample / "config.toml",
+        "--out",
+        tmp_path / "p",
+        "--no-video",
+        "--no-plots",
+        "--json",
+    )
     rows = read_rows(tmp_path / "p" / "log.csv")
     assert rc == 0 and len(rows) == 1 and rows[0]["status"] == "ok"

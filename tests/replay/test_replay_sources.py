@@ -6,13 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from servo.app._replay import FolderSource, InputError, VideoSource, open_source
+from vservo.servo.app._replay import FolderSource, InputError, VideoSource, open_source
 
 
 def _color_image(h=48, w=64):
     img = np.zeros((h, w, 3), np.uint8)  # RGB: red left half, blue right half
     img[:, : w // 2] = (220, 10, 10)
-    img[:, w // 2:] = (10, 10, 220)
+    img[:, w // 2 :] = (10, 10, 220)
     return img
 
 
@@ -71,7 +71,7 @@ def test_corrupt_video_frame_in_the_middle_is_unreadable(tmp_path):
     data = bytearray(path.read_bytes())
     soi = [i for i in range(len(data) - 1) if data[i] == 0xFF and data[i + 1] == 0xD8]  # JPEG starts
     assert len(soi) == 10
-    data[soi[5]: soi[5] + 200] = bytes(200)  # wipe frame 5's JPEG header
+    data[soi[5] : soi[5] + 200] = bytes(200)  # wipe frame 5's JPEG header
     path.write_bytes(bytes(data))
     frames = list(open_source(path))
     assert [f.index for f in frames] == list(range(10))

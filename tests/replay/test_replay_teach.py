@@ -5,7 +5,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
 from conftest import read_rows, summary, vservo
 
 pytestmark = pytest.mark.render
@@ -23,16 +22,30 @@ def _servo_rows(run):
 
 
 def _replay(run, input_path, out, *extra):
-    rc, _, err = vservo("replay", input_path, "--reference", run / "reference.png", "--camera", run / "camera.yaml",
-                        "--config", run / "config.toml", "--out", out, "--no-video", "--no-plots", "--json", *extra)
+    rc, _, err = vservo(
+        "replay",
+        input_path,
+        "--reference",
+        run / "reference.png",
+        "--camera",
+        run / "camera.yaml",
+        "--config",
+        run / "config.toml",
+        "--out",
+        out,
+        "--no-video",
+        "--no-plots",
+        "--json",
+        *extra,
+    )
     assert rc == 0, err
     return read_rows(out / "log.csv")
 
 
 @pytest.fixture(scope="module")
 def run(teach_run):
-    from scenes import load_scene
-    from vision import save_camera
+    from vservo.scenes import load_scene
+    from vservo.vision import save_camera
 
     if not (teach_run / "camera.yaml").exists():
         save_camera(load_scene("default").camera, teach_run / "camera.yaml")

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
-import cv2
 
-from scenes import load_scene, render, scene_from_dict
-from vision import Camera, inv_T, make_T, rot_z
+from vservo.scenes import load_scene, render, scene_from_dict
+from vservo.vision import Camera, inv_T, make_T, rot_z
 
 pytestmark = pytest.mark.render
 
@@ -22,13 +22,32 @@ TEST_SCENE = {
     "ground": {"size": [20.0, 20.0], "center": [0.0, 0.0]},
     "targets": [
         # a vertical target plane x = 3, facing -x; dots on a white plate
-        {"type": "dots", "name": "dots", "position": [3.0, 0.0, 1.0], "facing_deg": 180.0,
-         "points": [[-0.12, 0.1], [0.12, 0.1], [0.12, -0.1], [-0.12, -0.1], [0.0, 0.0]],
-         "radius": 0.008, "plate": [0.5, 0.4]},
-        {"type": "polygon", "name": "slab", "position": [3.0, 1.2, 1.0], "facing_deg": 180.0,
-         "vertices": [[-0.4, 0.4], [0.4, 0.4], [0.4, -0.4], [-0.4, -0.4]], "color": [0.5, 0.5, 0.9]},
-        {"type": "checker", "name": "chk", "position": [3.0, 0.0, 1.5], "facing_deg": 180.0,
-         "rows": 4, "cols": 5, "square": 0.08},
+        {
+            "type": "dots",
+            "name": "dots",
+            "position": [3.0, 0.0, 1.0],
+            "facing_deg": 180.0,
+            "points": [[-0.12, 0.1], [0.12, 0.1], [0.12, -0.1], [-0.12, -0.1], [0.0, 0.0]],
+            "radius": 0.008,
+            "plate": [0.5, 0.4],
+        },
+        {
+            "type": "polygon",
+            "name": "slab",
+            "position": [3.0, 1.2, 1.0],
+            "facing_deg": 180.0,
+            "vertices": [[-0.4, 0.4], [0.4, 0.4], [0.4, -0.4], [-0.4, -0.4]],
+            "color": [0.5, 0.5, 0.9],
+        },
+        {
+            "type": "checker",
+            "name": "chk",
+            "position": [3.0, 0.0, 1.5],
+            "facing_deg": 180.0,
+            "rows": 4,
+            "cols": 5,
+            "square": 0.08,
+        },
     ],
 }
 
@@ -101,9 +120,11 @@ def test_projected_points_land_on_rendered_features(scene):
             corner_err.extend(np.linalg.norm(refined - uv, axis=1))
     dot_err, corner_err = np.array(dot_err), np.array(corner_err)
     assert len(dot_err) >= 60 and len(corner_err) >= 100
-    print(f"dots: n={len(dot_err)} mean {dot_err.mean():.3f} max {dot_err.max():.3f} px; "
-          f"checker corners: n={len(corner_err)} mean {corner_err.mean():.3f} max {corner_err.max():.3f} px; "
-          f"perspective bias of the dot centroid: max {max(centre_bias):.4f} px")
+    print(
+        f"dots: n={len(dot_err)} mean {dot_err.mean():.3f} max {dot_err.max():.3f} px; "
+        f"checker corners: n={len(corner_err)} mean {corner_err.mean():.3f} max {corner_err.max():.3f} px; "
+        f"perspective bias of the dot centroid: max {max(centre_bias):.4f} px"
+    )
     assert dot_err.mean() <= 0.1 and dot_err.max() <= 0.25
     assert corner_err.mean() <= 0.1 and corner_err.max() <= 0.25
 
@@ -131,7 +152,7 @@ def test_depth_equals_geometric_depth(scene, distance, az_deg):
     cTw = inv_T(wTc)
     n_c = cTw[:3, :3] @ slab.wTt[:3, 2]
     D_c = -n_c @ (cTw[:3, :3] @ centre + cTw[:3, 3])
-    (_, poly_w), = slab.regions
+    ((_, poly_w),) = slab.regions
     uv, _ = CAM.project_world(wTc, poly_w)
     mask = np.zeros((CAM.height, CAM.width), np.uint8)
     cv2.fillConvexPoly(mask, np.round(uv).astype(np.int32), 1)
@@ -142,7 +163,9 @@ def test_depth_equals_geometric_depth(scene, distance, az_deg):
     Z_geo = -D_c / (xy @ n_c[:2] + n_c[2])
     err = np.abs(out.depth[mask].astype(float) - Z_geo)
     assert mask.sum() > 500
-    print(f"depth at {distance} m: max error {err.max() * 1000:.4f} mm, median {np.median(err) * 1000:.4f} mm over {mask.sum()} px")
+    print(
+        f"depth at {distance} m: max error {err.max() * 1000:.4f} mm, median {np.median(err) * 1000:.4f} mm over {mask.sum()} px"
+    )
     assert err.max() <= 1e-3
 
 

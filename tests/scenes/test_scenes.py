@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from scenes import SceneError, builtin_scenes, line_rho_theta, load_scene, mount_pose, wTr_of
-from vision import inv_T
+from vservo.scenes import SceneError, builtin_scenes, line_rho_theta, load_scene, mount_pose, wTr_of
+from vservo.vision import inv_T
 
 MINIMAL = """
 name = "t"
@@ -87,13 +87,22 @@ def test_wTr():
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda s: s.replace('type = "dots"', 'type = "teapot"'), r"targets\[0\]\.type: expected one of .*got 'teapot'"),
+        (
+            lambda s: s.replace('type = "dots"', 'type = "teapot"'),
+            r"targets\[0\]\.type: expected one of .*got 'teapot'",
+        ),
         (lambda s: s.replace("radius = 0.01\n", ""), r"targets\[0\]\.radius: missing field"),
         (lambda s: s.replace("radius = 0.01", "radius = -1"), r"targets\[0\]\.radius: expected a number > 0"),
-        (lambda s: s.replace("goal = [1.0, 0.0, 0.0]", 'goal = [1.0, "x"]'), r"goal: expected a pose \[x, y, phi_deg\]"),
+        (
+            lambda s: s.replace("goal = [1.0, 0.0, 0.0]", 'goal = [1.0, "x"]'),
+            r"goal: expected a pose \[x, y, phi_deg\]",
+        ),
         (lambda s: s.replace("goal = [1.0, 0.0, 0.0]", "goal = [99.0, 0.0, 0.0]"), r"goal: .* is off the map"),
         (lambda s: s + "\n[camera]\nhfov = 3\n", r"camera\.hfov: unknown field"),
-        (lambda s: s.replace("spacing = [0.1, 0.1]", "spacing = 3"), r"targets\[0\]\.spacing: expected a list of 2 numbers"),
+        (
+            lambda s: s.replace("spacing = [0.1, 0.1]", "spacing = 3"),
+            r"targets\[0\]\.spacing: expected a list of 2 numbers",
+        ),
         (lambda s: s + "\n[[walls]]\nfrom = [0.1, -1]\nto = [0.1, 1]\n", r"start: .* inside wall 0"),
         (lambda s: s + "\nstart2 = 1\n", r"start2: unknown field"),
         (lambda s: s.replace("[[targets]]", "[[targets]\n"), r"not valid TOML"),
@@ -115,7 +124,9 @@ def test_minimal_scene_loads(tmp_path):
 
 
 def _vservo(*args):
-    return subprocess.run([sys.executable, "-m", "servo.app.cli", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "vservo.servo.app.cli", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_cli_bad_scene_prints_one_line_and_exits_2(tmp_path):

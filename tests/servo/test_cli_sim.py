@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from servo.app.cli import main
+from vservo.servo.app.cli import main
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "data" / "sim" / "ibvs_4points.toml"
 
@@ -40,7 +40,7 @@ def test_not_converged_exits_1(tmp_path, capsys):
         ('features = "points"', 'features = "blobs"', "features"),
         ("fx = 800.0", "fx = 'a'", "camera.fx"),
         ('robot = "camera"', 'robot = "drone"', "robot"),
-        ("depth = \"true\"", "depth = -2.0", "depth"),
+        ('depth = "true"', "depth = -2.0", "depth"),
         ("max_steps = 500", "max_steps = 0", "max_steps"),
         ("seed = 0", "sed = 0", "sed"),
     ],

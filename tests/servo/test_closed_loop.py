@@ -11,19 +11,19 @@ import math
 import numpy as np
 import pytest
 
-from servo import (
+from vservo.servo import (
     IBVS,
     PBVS,
     FeatureSet,
-    PosturePBVS,
     PoseFeature,
+    PosturePBVS,
     SwitchingIBVSPBVS,
     Unicycle,
     camera_mount,
     load_sim_config,
     simulate,
 )
-from vision import Camera, exp_twist, inv_T, make_T, thetau_to_R
+from vservo.vision import Camera, exp_twist, inv_T, make_T, thetau_to_R
 
 SQ = 0.1
 POINTS = [[-SQ, -SQ, 0.0], [SQ, -SQ, 0.0], [SQ, SQ, 0.0], [-SQ, SQ, 0.0]]
@@ -38,8 +38,7 @@ def cam(t, tu_deg):
 GOAL = cam([0, 0, 0.75], [0, 0, 0])
 START = cam([0.15, -0.1, 1.0], [10, -10, 50])
 START_170 = cam([0, 0, 0.75], [0, 0, 170])
-BASE = dict(camera=CAMERA, target={"points": POINTS}, dt=0.1, max_steps=1500, stop_error=1e-4,
-            start=START, goal=GOAL)
+BASE = dict(camera=CAMERA, target={"points": POINTS}, dt=0.1, max_steps=1500, stop_error=1e-4, start=START, goal=GOAL)
 ADAPTIVE = [2.0, 0.3, 30.0]  # lambda(0), lambda(inf), slope
 
 
@@ -144,8 +143,13 @@ def test_switching_ibvs_pbvs_handles_170_deg():
     for _ in range(600):
         s, P_c = feats(wTc)
         uv, _ = camera.project(P_c)
-        border = float(np.min(np.concatenate([uv[:, 0] + 0.5, camera.width - 0.5 - uv[:, 0],
-                                              uv[:, 1] + 0.5, camera.height - 0.5 - uv[:, 1]])))
+        border = float(
+            np.min(
+                np.concatenate(
+                    [uv[:, 0] + 0.5, camera.width - 0.5 - uv[:, 0], uv[:, 1] + 0.5, camera.height - 0.5 - uv[:, 1]]
+                )
+            )
+        )
         pose = FeatureSet((PoseFeature.from_cdTc(inv_T(wTg) @ wTc),))
         step = law(s, s_star, pose, FeatureSet((PoseFeature.desired(),)), mode=mode, border_px=border)
         mode = step.mode
@@ -183,11 +187,21 @@ def test_ibvs_noise_floor():
 # ----------------------------------------------------------------------------- unicycle
 Z_C = 0.3 - 0.9 * math.tan(math.radians(10.0))
 WALL = [[1.0, 0.15, Z_C + 0.1], [1.0, -0.05, Z_C + 0.1], [1.0, -0.05, Z_C - 0.1], [1.0, 0.15, Z_C - 0.1]]
-UNI = dict(robot="unicycle", target={"points": WALL}, mount={"offset": [0.1, 0.05, 0.3], "tilt_deg": 10.0},
-           goal={"x": 0.0, "y": 0.0, "phi_deg": 0.0}, gain=0.5, dt=0.1, max_steps=3000, stop_error=1e-4)
+UNI = dict(
+    robot="unicycle",
+    target={"points": WALL},
+    mount={"offset": [0.1, 0.05, 0.3], "tilt_deg": 10.0},
+    goal={"x": 0.0, "y": 0.0, "phi_deg": 0.0},
+    gain=0.5,
+    dt=0.1,
+    max_steps=3000,
+    stop_error=1e-4,
+)
 
 
-@pytest.mark.parametrize("start", [(-0.3, 0.1, 5), (-0.4, 0.0, 15), (0.15, 0.08, -8), (-0.25, 0.2, -5), (-0.1, -0.1, 0)])
+@pytest.mark.parametrize(
+    "start", [(-0.3, 0.1, 5), (-0.4, 0.0, 15), (0.15, 0.08, -8), (-0.25, 0.2, -5), (-0.1, -0.1, 0)]
+)
 def test_unicycle_with_pan_joint_converges_from_lateral_offsets(start):
     """Camera off-centre (0.1, 0.05, 0.3) m and tilted 10° down, on a pan joint (3 DOF).
 
@@ -195,8 +209,11 @@ def test_unicycle_with_pan_joint_converges_from_lateral_offsets(start):
     locally fully actuated, so 4 points can be servoed to zero from lateral offsets.
     """
     x, y, ph = start
-    r = run(**UNI, start={"x": x, "y": y, "phi_deg": ph},
-            unicycle={"pan": True, "max_wheel_speed": 4.0, "max_pan_rate": 0.5})
+    r = run(
+        **UNI,
+        start={"x": x, "y": y, "phi_deg": ph},
+        unicycle={"pan": True, "max_wheel_speed": 4.0, "max_pan_rate": 0.5},
+    )
     assert r.converged and r.final_error_norm < 1e-4
     assert r.max_wheel_speed <= 4.0 + 1e-9  # wheel limits respected
     assert r.points_always_in_view

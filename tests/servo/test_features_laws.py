@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from servo import (
+from vservo.servo import (
     IBVS,
     AdaptiveGain,
     DepthFromMotion,
@@ -33,15 +33,17 @@ from servo import (
     stability_margin,
     wheel_speeds,
 )
-from vision import Camera, exp_twist, make_T, rot_z, thetau_to_R
+from vservo.vision import Camera, exp_twist, make_T, rot_z, thetau_to_R
 
 
 def test_point_reference_matrix():
     x, y, Z = 0.1, -0.2, 2.0
-    L_ref = np.array([
-        [-0.5, 0.0, 0.05, -0.02, -1.01, -0.2],
-        [0.0, -0.5, -0.1, 1.04, 0.02, -0.1],
-    ])
+    L_ref = np.array(
+        [
+            [-0.5, 0.0, 0.05, -0.02, -1.01, -0.2],
+            [0.0, -0.5, -0.1, 1.04, 0.02, -0.1],
+        ]
+    )
     np.testing.assert_allclose(PointFeature(x, y, Z).interaction(), L_ref, atol=1e-12)
 
 
@@ -219,7 +221,9 @@ def test_fast_path_equals_ibvs(L_from):
     fast = FastPointIBVS(4, gain=0.7, L_from=L_from)
     fast.set_desired(xs, Zs)
     v = fast(xy, Z, xs)
-    step = IBVS(gain=0.7, L_from=L_from, warn_margin=False)(FeatureSet.from_points(xy, Z), FeatureSet.from_points(xs, Zs))
+    step = IBVS(gain=0.7, L_from=L_from, warn_margin=False)(
+        FeatureSet.from_points(xy, Z), FeatureSet.from_points(xs, Zs)
+    )
     np.testing.assert_allclose(v, step.q_dot, rtol=1e-9, atol=1e-12)
     with pytest.raises(SingularInteraction):
         FastPointIBVS(4)(np.zeros((4, 2)), np.ones(4), xs)
@@ -228,7 +232,7 @@ def test_fast_path_equals_ibvs(L_from):
 def test_pose_feature_pbvs_law_is_straight():
     cdTc = make_T(thetau_to_R([0.3, -0.2, 1.0]), [0.2, -0.1, 0.3])
     s, d = FeatureSet((PoseFeature.from_cdTc(cdTc),)), FeatureSet((PoseFeature.desired(),))
-    from servo import PBVS
+    from vservo.servo import PBVS
 
     step = PBVS(gain=0.5)(s, d)
     # v = -lambda R^T t, w = -lambda theta u  => d(cd t c)/dt = R v = -lambda t (straight)

@@ -14,10 +14,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from servo import (
+from vservo.servo import (
+    MOMENT_COMPONENTS,
     Hybrid25DFeature,
     LineFeature,
-    MOMENT_COMPONENTS,
     MomentFeature,
     PointFeature,
     PoseFeature,
@@ -26,7 +26,7 @@ from servo import (
     line_from_points,
     plane_inverse_depth,
 )
-from vision import exp_twist, inv_T, log_T, make_T, thetau_to_R, wrap_angle
+from vservo.vision import exp_twist, inv_T, log_T, make_T, thetau_to_R, wrap_angle
 
 EPS = 1e-6
 REL = 1e-6
@@ -93,7 +93,7 @@ def test_point_interaction_matches_finite_differences(wTc, P):
     assume(in_front(P_c))
     for k in range(len(P_w)):
         f = PointFeature.from_camera_point(P_c[k])
-        L_fd = fd_jacobian(lambda T: PointFeature.from_camera_point(to_cam(T, P_w[k:k + 1])[0]).value(), wTc)
+        L_fd = fd_jacobian(lambda T, k=k: PointFeature.from_camera_point(to_cam(T, P_w[k : k + 1])[0]).value(), wTc)
         assert_rel(f.interaction(), L_fd)
 
 
@@ -203,7 +203,8 @@ def test_hybrid25d_interaction(wTc, wTcd, P):
 @SETTINGS
 @given(
     offset=st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(0.0, 1.0)),
-    tilt=st.floats(-0.8, 0.8), yaw=st.floats(-1.0, 1.0),
+    tilt=st.floats(-0.8, 0.8),
+    yaw=st.floats(-1.0, 1.0),
     q=st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(-3, 3)),
     pan=st.one_of(st.none(), st.floats(-1.5, 1.5)),
 )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from vision import Camera
+from vservo.vision import Camera
 
 CAM = Camera(500.0, 505.0, 319.5, 239.5, 640, 480)
 S = 8  # supersampling factor
@@ -29,8 +29,18 @@ def ellipses(centres, axes, angle_deg=30.0, fg=30, bg=210, shape=(480, 640)):
     big = canvas(bg, shape)
     for c in centres:
         cc = _hi(c)
-        cv2.ellipse(big, (int(cc[0]), int(cc[1])), (int(axes[0] * S * 16), int(axes[1] * S * 16)), angle_deg, 0, 360,
-                    fg, -1, cv2.LINE_8, 4)
+        cv2.ellipse(
+            big,
+            (int(cc[0]), int(cc[1])),
+            (int(axes[0] * S * 16), int(axes[1] * S * 16)),
+            angle_deg,
+            0,
+            360,
+            fg,
+            -1,
+            cv2.LINE_8,
+            4,
+        )
     return down(big)
 
 

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-import vision as V
-from servo.app.cli import main
+import vservo.vision as V
 from tests.vision._synth import CAM, ellipses, tag_image
+from vservo.servo.app.cli import main
 
 
 @pytest.fixture()
@@ -29,7 +29,9 @@ def files(tmp_path):
 def test_features_tags_json_with_reference_and_annotation(files, capsys):
     tmp, cam, img, ref, dst = files
     ann = tmp / "ann.png"
-    rc = main(["features", img, "--camera", cam, "--kind", "tags", "--reference", ref, "--json", "--annotate", str(ann)])
+    rc = main(
+        ["features", img, "--camera", cam, "--kind", "tags", "--reference", ref, "--json", "--annotate", str(ann)]
+    )
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert {"points", "lines", "regions", "matches"} <= set(out)

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-import vision as V
+import vservo.vision as V
 from tests.vision._synth import CAM, degrade, ellipses, polygons, tag_image, texture
 
 
@@ -124,14 +124,14 @@ def test_line_matching_is_aligned_and_flags_missing():
 def test_region_moments_of_a_rectangle_by_hand():
     w, h, u0, v0 = 120, 60, 200, 150  # pixel squares [u0-0.5, u0+w-0.5) etc.
     img = np.full((480, 640), 220, np.uint8)
-    img[v0:v0 + h, u0:u0 + w] = 20
+    img[v0 : v0 + h, u0 : u0 + w] = 20
     r = V.segment_regions(img, CAM)[0]
     assert r.area_px == pytest.approx(w * h, rel=1e-6)
     assert np.allclose(r.centroid_px, [u0 + (w - 1) / 2, v0 + (h - 1) / 2], atol=1e-6)
     # pixel-sum moments: mu20 = h * sum_k (k - mean)^2 = h * w (w^2 - 1) / 12
     assert r.mu_px[2, 0] == pytest.approx(h * w * (w * w - 1) / 12, rel=1e-6)
     assert r.a == pytest.approx(w * h / (CAM.fx * CAM.fy), rel=1e-6)
-    assert r.mu[2, 0] == pytest.approx(r.mu_px[2, 0] / (CAM.fx ** 3 * CAM.fy), rel=1e-9)
+    assert r.mu[2, 0] == pytest.approx(r.mu_px[2, 0] / (CAM.fx**3 * CAM.fy), rel=1e-9)
     assert abs(r.alpha) < 1e-9
     xg, yg = CAM.pixel_to_normalized(r.centroid_px[None])[0]
     assert (r.xg, r.yg) == pytest.approx((xg, yg), abs=1e-12)
@@ -274,8 +274,13 @@ def test_featureless_image_gives_zero_valid_features(kind):
     ],
 )
 def test_bad_images_raise_value_error(img, match):
-    for fn in (V.detect_dots, V.detect_tags, lambda i: V.detect_lines(i, CAM), lambda i: V.segment_regions(i, CAM),
-               V.KeypointMatcher):
+    for fn in (
+        V.detect_dots,
+        V.detect_tags,
+        lambda i: V.detect_lines(i, CAM),
+        lambda i: V.segment_regions(i, CAM),
+        V.KeypointMatcher,
+    ):
         with pytest.raises(ValueError, match=match):
             fn(img)
     with pytest.raises(TypeError, match="numpy array"):

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-import vision as V
+import vservo.vision as V
 
 pytestmark = pytest.mark.render
 
@@ -59,7 +59,7 @@ def variant(img, name, rng):
 
 @pytest.fixture(scope="module")
 def default_frames(gl):
-    from scenes import load_scene, render
+    from vservo.scenes import load_scene, render
 
     scene = load_scene("default")
     rng = np.random.default_rng(11)
@@ -120,7 +120,7 @@ def test_tag_corners_vs_truth(default_frames, var):
     scene, frames = default_frames
     rng = np.random.default_rng(13)
     errs, seen, found = [], 0, 0
-    for wTc, rgb, truth in frames:
+    for _wTc, rgb, truth in frames:
         img = variant(rgb, var, rng)
         tp = {p["id"]: p["uv_px"] for p in truth["points"] if p["id"].startswith("tag0:")}
         if len(tp) < 4:
@@ -167,8 +167,9 @@ def test_lines_vs_truth(default_frames, var):
         for ln in truth["lines"]:
             uv = ln["uv_px"]
             a, b = uv[0], uv[1]
-            ok, p0, p1 = cv2.clipLine((8, 8, cam.width - 16, cam.height - 16),
-                                      tuple(int(v) for v in a), tuple(int(v) for v in b))
+            ok, p0, p1 = cv2.clipLine(
+                (8, 8, cam.width - 16, cam.height - 16), tuple(int(v) for v in a), tuple(int(v) for v in b)
+            )
             if ok and np.hypot(p1[0] - p0[0], p1[1] - p0[1]) >= 60:
                 lines.append(ln)
         if not lines:
@@ -195,7 +196,7 @@ def test_region_area_vs_truth(default_frames, var):
     cam = scene.camera
     rel, dc, seen = [], [], 0
     red = np.array([0.8, 0.1, 0.1]) * 255
-    for wTc, rgb, truth in frames:
+    for _wTc, rgb, truth in frames:
         img = variant(rgb, var, rng)
         tr = [r for r in truth["regions"] if r["id"] == "disk" and cam.in_view(r["polygon_px"], 3).all()]
         if not tr:
@@ -214,7 +215,7 @@ def test_region_area_vs_truth(default_frames, var):
 
 @pytest.fixture(scope="module")
 def tag_frames_15m(gl):
-    from scenes import load_scene, render
+    from vservo.scenes import load_scene, render
 
     scene = load_scene("tags")
     t = scene.target("tag0")
@@ -246,7 +247,7 @@ def test_pnp_tag_at_1_5m(tag_frames_15m, var):
 
 @pytest.fixture(scope="module")
 def poster_frames(gl):
-    from scenes import load_scene, render
+    from vservo.scenes import load_scene, render
 
     scene = load_scene("poster")
     p = scene.target("poster")
