@@ -40,6 +40,10 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
 _GL_X = 0.5 * (_GL_X + 1.0)
 _GL_W = 0.5 * _GL_W
 
+#: tangents of neighbouring samples more than this apart mark a reversal (a cusp): a real turn
+#: that sharp between two samples Δs apart would have a radius under 2Δs/π, below the sampling
+CUSP_TANGENT_TURN_RAD = math.pi / 2
+
 
 class Path:
     """Base class of a planar path on ``u in [u_min, u_max]``.
@@ -167,6 +171,54 @@ class Path:
     def length(self) -> float:
         """Total arc length [m]."""
         return float(self.arc_length())
+
+    def cusps(self, u=None) -> Vec:
+        r"""Parameters where the path reverses its direction of travel (cusps), shape (K,).
+
+        At a cusp :math:`p'(u) = 0` and the tangent turns by 180°; the curvature formula gives 0
+        there (both :math:`x'` and :math:`y'` vanish, and on a straight reversal
+        :math:`x'y'' - y'x'' = 0` everywhere), so a speed limit from the curvature alone would
+        let a robot pass a reversal at full speed. A unicycle must stop there.
+
+        Parameters
+        ----------
+        u : array_like, shape (N,), optional
+            Samples to check, increasing; default 4097 uniform in ``u`` plus the breakpoints.
+
+        Returns
+        -------
+        ndarray, shape (K,)
+            For each pair of neighbouring samples whose tangents point more than
+            :data:`CUSP_TANGENT_TURN_RAD` apart, the parameter of minimum :math:`|p'(u)|` between
+            them (bounded scalar search on :math:`|p'|^2`). Empty for a path without reversals.
+        """
+        from scipy.optimize import minimize_scalar
+
+        if u is None:
+            u = np.union1d(np.linspace(self.u_min, self.u_max, 4097), self.breakpoints)
+        u = self._u(u)
+        d1 = self.derivatives(u, 1)[1]
+        vp = np.hypot(d1[:, 0], d1[:, 1])
+        scale = float(vp.max()) if vp.size else 0.0
+        moving = vp > 1e-12 * max(scale, 1e-300)
+        # neighbouring samples that move, compared across standing ones (|p'| = 0 at a node)
+        idx = np.flatnonzero(moving)
+        if idx.size < 2:
+            return np.zeros(0)
+        t = d1[idx] / vp[idx, None]
+        cos = np.sum(t[:-1] * t[1:], axis=1)
+        out = []
+        for j in np.flatnonzero(cos < math.cos(CUSP_TANGENT_TURN_RAD)):
+            a, b = float(u[idx[j]]), float(u[idx[j + 1]])
+            # |p'|^2 is smooth at the cusp (|p'| has a kink): Brent's search converges on it
+            res = minimize_scalar(
+                lambda x: float(self.speed([x])[0]) ** 2,
+                bounds=(a, b),
+                method="bounded",
+                options={"xatol": 1e-12 * max(1.0, abs(self.u_max - self.u_min))},
+            )
+            out.append(float(res.x) if res.success else 0.5 * (a + b))
+        return np.array(out)
 
     def sample(self, n: int = 200) -> Mat:
         """``n`` points uniformly spaced in ``u``, shape (n, 2) [m] (for plots)."""

@@ -402,6 +402,13 @@ def velocity_profile(
     u = _grid(path, ds, n_min, n_max)
     g = path.geometry(u)
     kappa, vp = g["kappa"], g["vp"]
+    cusps = path.cusps(u)  # the curvature is 0 at a reversal: it must be caught by itself
+    if cusps.size:
+        raise InfeasibleProfile(
+            f"path reverses direction at u={cusps[0]:g} (a cusp: the robot must stop there); split the path at the cusp",
+            u=float(cusps[0]),
+            reason="cusp",
+        )
     if np.any(vp <= 1e-12):
         i = int(np.argmin(vp))
         raise ValueError(f"path: parametric speed |p'(u)| vanishes at u={u[i]:g} (cusp); reparameterize the path")

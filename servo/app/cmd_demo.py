@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from ._cliutil import add_json_flag
+from ._cliutil import add_json_flag, check_output_dir
 
 HELP = "teach on the default scene from its default start, into a new run folder (runs/demo-<time>)"
 
@@ -24,7 +24,7 @@ def run(args) -> int:
     from ._teach import TeachError, run_teach
     from .cmd_teach import options_from_args, report
 
-    out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
+    out = check_output_dir(args.out if args.out is not None else f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
     ns = _Args(
         scene="default",
         reference=None,

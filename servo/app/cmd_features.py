@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-from ._cliutil import UserError, add_json_flag, emit_json
+from ._cliutil import UserError, add_json_flag, check_output_file, emit_json, load_camera_arg, read_image_arg
 
 HELP = "extract image features (dots, tags, lines, regions, keypoints), optionally matched to a reference image"
 log = logging.getLogger("vservo")
@@ -34,19 +33,7 @@ def add_arguments(p) -> None:
 
 
 def _read_image(path: str, name: str) -> np.ndarray:
-    p = Path(path)
-    if not p.is_file():
-        raise UserError(f"{name} {path}: file not found")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if img is None or img.size == 0:
-        raise UserError(f"{name} {path}: not a readable image")
-    if img.dtype != np.uint8:
-        raise UserError(f"{name} {path}: expected an 8-bit image, got {img.dtype}")
-    if img.ndim == 3 and img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    elif img.ndim == 3 and img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
-    return img
+    return read_image_arg(path, name, cv2.IMREAD_UNCHANGED)
 
 
 def _parse_color(text):
@@ -80,9 +67,13 @@ def _extract(kind, img, camera, ref_meas, args, matcher=None):
 def run(args) -> int:
     import vservo.vision as V
 
-    camera = V.load_camera(args.camera)
     if args.family not in V.TAG_FAMILIES:
         raise UserError(f"--family: expected one of {sorted(V.TAG_FAMILIES)}, got {args.family!r}")
+    _parse_color(args.color)
+    if args.annotate:
+        inputs = {"IMG": args.image, "--reference": args.reference, "--camera": args.camera}
+        check_output_file(args.annotate, "--annotate", (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"), inputs)
+    camera = load_camera_arg(args.camera, "--camera")
     img = _read_image(args.image, "IMG")
     if img.shape[:2] != (camera.height, camera.width):
         log.warning(
@@ -232,6 +223,5 @@ def _annotate(img, meas, ref_meas, path) -> None:
                 1,
                 cv2.LINE_AA,
             )
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), vis):
-        raise UserError(f"--annotate {path}: cannot write the image")
+        raise OSError(f"--annotate {path}: OpenCV could not write the image")

@@ -6,13 +6,22 @@ import csv
 import logging
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 
 from vservo.control import DiffDrive, InfeasibleProfile, load_path, velocity_profile
 
-from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json
+from ._cliutil import (
+    EXIT_FAILED,
+    EXIT_OK,
+    UserError,
+    add_json_flag,
+    check_input_file,
+    check_output_file,
+    emit_json,
+    fmt_value,
+    number,
+)
 
 HELP = "time-optimal velocity profile along a path (CSV x,y[,u] samples or TOML waypoints)"
 log = logging.getLogger("vservo")
@@ -20,13 +29,25 @@ log = logging.getLogger("vservo")
 
 def add_arguments(p) -> None:
     p.add_argument("--path", required=True, help="CSV with columns x,y (optional u), or TOML with waypoints")
-    p.add_argument("--at-max", type=float, required=True, help="tangential acceleration limit [m/s^2]")
-    p.add_argument("--ar-max", type=float, required=True, help="radial acceleration limit [m/s^2]")
-    p.add_argument("--v-max", type=float, default=math.inf, help="speed limit [m/s] (default none)")
-    p.add_argument("--v-start", type=float, default=0.0, help="speed at the start [m/s] (default 0)")
-    p.add_argument("--v-end", type=float, default=0.0, help="speed at the end [m/s] (default 0)")
+    accel = number(0.0, lo_open=True, what="an acceleration [m/s^2]")
+    speed = number(0.0, what="a speed [m/s]")
+    p.add_argument("--at-max", type=accel, required=True, help="tangential acceleration limit [m/s^2]")
+    p.add_argument("--ar-max", type=accel, required=True, help="radial acceleration limit [m/s^2]")
+    p.add_argument(
+        "--v-max",
+        type=number(0.0, lo_open=True, allow_inf=True, what="a speed [m/s]"),
+        default=math.inf,
+        help="speed limit [m/s] (default none)",
+    )
+    p.add_argument("--v-start", type=speed, default=0.0, help="speed at the start [m/s] (default 0)")
+    p.add_argument("--v-end", type=speed, default=0.0, help="speed at the end [m/s] (default 0)")
     p.add_argument("--wheel", default=None, help="differential-drive limit 'r,b,omega_wheel_max' [m, m, rad/s]")
-    p.add_argument("--ds", type=float, default=0.01, help="grid spacing in arc length [m] (default 0.01)")
+    p.add_argument(
+        "--ds",
+        type=number(0.0, lo_open=True, what="a grid spacing [m]"),
+        default=0.01,
+        help="grid spacing in arc length [m] (default 0.01; at most the path length)",
+    )
     p.add_argument("--out", default=None, help="write the profile (one row per grid node) to this CSV")
     p.add_argument("--plot", default=None, help="write a PNG: v(u) with turning points, ellipse usage")
     add_json_flag(p)
@@ -37,8 +58,10 @@ def _parse_wheel(text):
         return None
     try:
         r, b, w = (float(x) for x in text.split(","))
+        if not all(math.isfinite(v) and v > 0 for v in (r, b, w)):
+            raise ValueError
     except ValueError:
-        raise UserError(f"--wheel: expected 'r,b,omega_wheel_max' (three numbers), got {text!r}") from None
+        raise UserError(f"--wheel: expected 'r,b,omega_wheel_max' (three finite numbers > 0), got {text!r}") from None
     try:
         return DiffDrive(r, b, w)
     except ValueError as exc:
@@ -98,9 +121,17 @@ def plot_profile(profile, file) -> None:
 
 def run(args) -> int:
     wheel = _parse_wheel(args.wheel)
-    if not Path(args.path).is_file():
-        raise UserError(f"--path: no such file {args.path!r}")
+    check_input_file(args.path, "--path", text=True, what="CSV or TOML file")
+    written = {"--path": args.path}
+    for name, out in (("--out", args.out), ("--plot", args.plot)):
+        if out is not None:
+            check_output_file(out, name, (".csv",) if name == "--out" else (".png", ".pdf", ".svg"), written)
+            written[name] = out
     path = load_path(args.path)  # ValueError names file, column, row -> exit 2
+    if args.ds > path.length:
+        raise UserError(
+            f"--ds: expected a grid spacing at most the path length {path.length:.6g} m, got {fmt_value(args.ds)}"
+        )
     t0 = time.perf_counter()
     try:
         prof = velocity_profile(

@@ -5,7 +5,17 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._cliutil import EXIT_OK, UserError, add_json_flag, emit_json
+from ._cliutil import (
+    EXIT_OK,
+    add_json_flag,
+    check_input_file,
+    check_output_dir,
+    emit_json,
+    integer,
+    load_camera_arg,
+    number,
+    read_image_arg,
+)
 
 HELP = "replay recorded frames (video, image folder, ROS bag) through the servo step: features, error, command"
 
@@ -41,16 +51,27 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--scheme", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default: the config's, else ibvs)"
     )
-    p.add_argument("--depth", type=float, metavar="Z", help="constant feature depth [m] without --config (default 1.0)")
-    p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    p.add_argument(
+        "--depth",
+        type=number(0.0, lo_open=True, what="a depth [m]"),
+        metavar="Z",
+        help="constant feature depth [m] without --config (default 1.0)",
+    )
+    p.add_argument("--max-frames", type=integer(1), metavar="N", help="stop after N frames")
     add_json_flag(p)
 
 
 def run(args) -> int:
     from ._replay import ReplayOptions, run_replay
 
-    if args.max_frames is not None and args.max_frames < 1:
-        raise UserError(f"--max-frames: expected >= 1, got {args.max_frames}")
+    # the user's files, checked before anything is written; the run checks what they contain
+    read_image_arg(args.reference, "--reference")
+    if args.camera:
+        load_camera_arg(args.camera, "--camera")
+    if args.config:
+        check_input_file(args.config, "--config", text=True, what="TOML file")
+    inputs = {"INPUT": args.input, "--reference": args.reference, "--camera": args.camera, "--config": args.config}
+    check_output_dir(args.out, "--out", inputs)
     opt = ReplayOptions(
         input=Path(args.input),
         reference=Path(args.reference),

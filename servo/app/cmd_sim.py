@@ -10,16 +10,30 @@ from __future__ import annotations
 
 import logging
 
-from ._cliutil import EXIT_FAILED, EXIT_OK, add_json_flag, emit_json
+from ._cliutil import (
+    EXIT_FAILED,
+    EXIT_OK,
+    MAX_SEED,
+    UserError,
+    add_json_flag,
+    check_camera,
+    check_input_file,
+    emit_json,
+    seed_type,
+)
 
 HELP = "ideal-feature servoing simulation (exact projection, no rendering) from a TOML config"
 
 log = logging.getLogger("vservo")
 
+#: most simulation steps: the history keeps a few floats per step and point; a million steps
+#: is minutes of computing and hundreds of MB of JSON
+MAX_SIM_STEPS = 1_000_000
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("--config", required=True, metavar="TOML", help="simulation config (see CLI.md)")
-    parser.add_argument("--seed", type=int, default=None, help="override the config's noise seed")
+    parser.add_argument("--seed", type=seed_type(), default=None, help="override the config's noise seed")
     add_json_flag(parser)
 
 
@@ -28,7 +42,15 @@ def run(args) -> int:
 
     from vservo.servo._sim import load_sim_config, simulate
 
+    check_input_file(args.config, "--config", text=True, what="TOML file")
     cfg = load_sim_config(args.config)  # ValueError naming the key -> exit 2
+    if cfg.max_steps > MAX_SIM_STEPS:
+        raise UserError(
+            f"--config {args.config}: max_steps = {cfg.max_steps} is above the limit {MAX_SIM_STEPS}", "max_steps"
+        )
+    if not 0 <= cfg.seed <= MAX_SEED:
+        raise UserError(f"--config {args.config}: seed: expected an integer in [0, {MAX_SEED}], got {cfg.seed}", "seed")
+    check_camera(cfg.camera, f"--config {args.config}")
     if args.seed is not None:
         cfg = dataclasses.replace(cfg, seed=args.seed)
     res = simulate(cfg)

@@ -7,7 +7,10 @@ from pathlib import Path
 
 import cv2
 
-from ._cliutil import UserError, add_json_flag, emit_json, parse_pose, parse_size
+from ._cliutil import add_json_flag, check_camera, check_output_file, emit_json, parse_pose, parse_size
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+CAMERA_SUFFIXES = (".yaml", ".yml", ".xml", ".json")
 
 HELP = "render the robot camera's image at a pose, with the projected ground truth"
 
@@ -39,18 +42,26 @@ def run(args) -> int:
     from vservo.scenes import load_scene, render
     from vservo.vision import save_camera
 
+    # every input and output checked before anything is rendered or written
+    out_path = check_output_file(args.out, "--out", IMAGE_SUFFIXES)
+    outputs = {"--out": args.out}
+    if args.camera_out:
+        check_output_file(args.camera_out, "--camera-out", CAMERA_SUFFIXES, inputs=outputs)
+        outputs["--camera-out"] = args.camera_out
+    if args.truth_out:
+        check_output_file(args.truth_out, "--truth-out", (".json",), inputs=outputs)
+    size = parse_size(args.size) if args.size else None
+    q = parse_pose(args.pose) if args.pose else None
     scene = load_scene(args.scene)
-    q = parse_pose(args.pose) if args.pose else scene.goal
+    if q is None:
+        q = scene.goal
     scene.check_pose(q, "--pose")
-    camera = scene.camera if not args.size else scene.camera.scaled(*parse_size(args.size))
-    out_path = Path(args.out)
-    if out_path.suffix.lower() not in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"):
-        raise UserError(f"--out: expected an image file name (.png, .jpg, ...), got {args.out!r}")
-    out_path.parent.mkdir(parents=True, exist_ok=True)
+    check_camera(scene.camera, scene.source)
+    camera = scene.camera if size is None else scene.camera.scaled(*size)
     wTc = scene.rig.wTc(q)
     frame = render(scene, wTc, camera)
     if not cv2.imwrite(str(out_path), frame.bgr):
-        raise UserError(f"--out: cannot write {args.out!r}")
+        raise OSError(f"--out {args.out}: OpenCV could not write the image")
     truth = truth_json(scene.truth(wTc, camera))
     result = {
         "image": str(out_path),

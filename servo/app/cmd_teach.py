@@ -2,12 +2,35 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
-from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json, parse_pose
+from ._cliutil import (
+    EXIT_FAILED,
+    EXIT_OK,
+    UserError,
+    add_json_flag,
+    check_camera,
+    check_output_dir,
+    emit_json,
+    fmt_value,
+    integer,
+    number,
+    parse_pose,
+    read_image_arg,
+    seed_type,
+)
 
 HELP = "teach by showing: approach with MPC, then servo on image features, in a rendered scene"
+
+#: shortest control period [s]: below it the run is thousands of renders per simulated second
+MIN_DT_S = 1e-3
+#: most servo-phase steps (--max-steps): at the renderer's 20-50 frames/s, 30-80 minutes
+MAX_SERVO_STEPS = 100_000
+#: most approach steps: the planned approach is refused when even its lower bound (straight
+#: line at the limits of speed and acceleration) needs more (7-17 minutes of rendering)
+MAX_APPROACH_STEPS = 20_000
 
 
 def add_arguments(p) -> None:
@@ -23,40 +46,90 @@ def add_arguments(p) -> None:
     p.add_argument("--out", required=True, help="run folder to write")
     p.add_argument("--save-frames", action="store_true", help="save servo-phase frames as lossless PNGs in frames/")
     p.add_argument("--no-video", action="store_true", help="do not write video.mp4")
-    p.add_argument("--standoff", type=float, default=0.3, help="pre-goal distance behind the goal [m] (default 0.3)")
-    p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
     p.add_argument(
-        "--odometry-noise", type=float, default=0.01, help="relative std of odometry increments (default 0.01)"
+        "--standoff",
+        type=number(0.0, what="a distance [m]"),
+        default=0.3,
+        help="pre-goal distance behind the goal [m] (default 0.3; the pre-goal must be on the map)",
     )
-    p.add_argument("--max-steps", type=int, default=600, help="servo-phase step limit (default 600)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (odometry noise); recorded in the outputs")
+    p.add_argument(
+        "--dt",
+        type=number(MIN_DT_S, what="a control period [s]"),
+        default=0.05,
+        help="control period [s] (default 0.05; at most the robot radius / v_max)",
+    )
+    p.add_argument(
+        "--odometry-noise",
+        type=number(0.0, 1.0, hi_open=True, what="a relative standard deviation"),
+        default=0.01,
+        help="relative std of odometry increments (default 0.01)",
+    )
+    p.add_argument(
+        "--max-steps",
+        type=integer(1, MAX_SERVO_STEPS, "30-80 minutes of rendering"),
+        default=600,
+        help="servo-phase step limit (default 600)",
+    )
+    p.add_argument("--seed", type=seed_type(), default=0, help="random seed (odometry noise); recorded in the outputs")
     add_json_flag(p)
 
 
-def options_from_args(args, out: Path):
-    import cv2
+def check_scene(scene, start, dt: float, standoff: float, user_reference: bool) -> None:
+    """Refuse a scene and options that would not fit in memory, take forever or leave the map.
 
+    The approach's duration is bounded below by a straight line at the robot's limits of speed
+    and acceleration, ``max(d / v_max, 2 sqrt(d / a_max))``; the planned path is longer.
+    """
+    check_camera(scene.camera, scene.source)
+    rb = scene.robot
+    # one step at full speed must stay within the footprint: walls are checked once a step
+    dt_max = rb.radius / rb.v_max
+    if dt > dt_max:
+        raise UserError(
+            f"--dt: expected a control period <= {dt_max:.4g} s (the robot radius {rb.radius:g} m / v_max "
+            f"{rb.v_max:g} m/s: one step must not move farther than the footprint), got {fmt_value(dt)}",
+            "--dt",
+        )
+    goal = scene.goal
+    pregoal = (goal[0] - standoff * math.cos(goal[2]), goal[1] - standoff * math.sin(goal[2]), goal[2])
+    if not user_reference:  # with a user's photo the goal is known after PnP only (checked by the run)
+        try:
+            scene.check_pose(pregoal, "pre-goal")
+        except ValueError as exc:
+            raise UserError(f"--standoff {fmt_value(standoff)}: {exc}", "--standoff") from None
+    d = math.hypot(pregoal[0] - start[0], pregoal[1] - start[1])
+    t_min = max(d / rb.v_max, 2.0 * math.sqrt(d / rb.a_max))
+    if t_min / dt > MAX_APPROACH_STEPS:
+        raise UserError(
+            f"{scene.source}: the approach over {d:.3g} m at robot v_max = {rb.v_max:g} m/s, a_max = {rb.a_max:g} "
+            f"m/s^2 takes at least {t_min:.6g} s = {t_min / dt:.0f} steps of {dt:g} s, above the limit "
+            f"{MAX_APPROACH_STEPS} steps",
+            scene.source,
+        )
+
+
+def options_from_args(args, out: Path):
     from vservo.scenes import load_scene
 
     from ._teach import TeachOptions
 
-    scene = load_scene(args.scene)
     start = parse_pose(args.start, "--start") if args.start else None
+    ref = read_image_arg(args.reference, "--reference") if args.reference else None
+    scene = load_scene(args.scene)
     if start is not None:
         scene.check_pose(start, "--start")
-    ref = None
-    if args.reference:
-        img = cv2.imread(str(args.reference), cv2.IMREAD_COLOR)
-        if img is None:
-            raise UserError(f"--reference: cannot read an image from {args.reference!r}")
-        ref = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    for name, val, lo in (("--dt", args.dt, 1e-3), ("--standoff", args.standoff, 0.0)):
-        if not val >= lo:
-            raise UserError(f"{name}: expected a number >= {lo}, got {val}")
-    if not 0 <= args.odometry_noise < 1:
-        raise UserError(f"--odometry-noise: expected a value in [0, 1), got {args.odometry_noise}")
-    if args.max_steps < 1:
-        raise UserError(f"--max-steps: expected >= 1, got {args.max_steps}")
+    cam = scene.camera
+    if ref is not None and ref.shape[:2] != (cam.height, cam.width):
+        raise UserError(
+            f"--reference {args.reference}: expected a {cam.width}x{cam.height} image (the scene camera), "
+            f"got {ref.shape[1]}x{ref.shape[0]}",
+            "--reference",
+        )
+    inputs = {"--reference": args.reference}
+    if Path(str(args.scene)).is_file():
+        inputs["--scene"] = args.scene
+    check_output_dir(out, "--out", inputs)
+    check_scene(scene, start or scene.start, args.dt, args.standoff, ref is not None)
     return TeachOptions(
         scene=scene,
         out=out,
@@ -100,7 +173,7 @@ def report(summary: dict, as_json: bool) -> int:
 def run(args) -> int:
     from ._teach import TeachError, run_teach
 
-    opt = options_from_args(args, Path(args.out))
+    opt = options_from_args(args, check_output_dir(args.out, "--out"))
     try:
         summary = run_teach(opt)
     except TeachError:

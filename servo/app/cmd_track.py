@@ -8,12 +8,41 @@ from pathlib import Path
 
 import numpy as np
 
-from vservo.control import BUILTIN_TRAJECTORIES, builtin_trajectory, load_trajectory_csv, make_tracker, track
+from vservo.control import (
+    BUILTIN_TRAJECTORIES,
+    builtin_trajectory,
+    load_trajectory_csv,
+    make_tracker,
+    read_csv_columns,
+    track,
+)
 
-from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json, parse_pose
+from ._cliutil import (
+    EXIT_FAILED,
+    EXIT_OK,
+    UserError,
+    add_json_flag,
+    check_input_file,
+    check_output_dir,
+    emit_json,
+    fmt_value,
+    integer,
+    number,
+    parse_pose,
+    seed_type,
+)
 
 HELP = "track a reference trajectory (figure8, circle or CSV t,x,y) with MPC, PSO-MPC or a QP-MPC"
 log = logging.getLogger("vservo")
+
+#: longest prediction horizon [steps]: the reference error decays by Ar = 0.65 per step, so
+#: terms beyond 60 steps weigh under 1e-11; the closed-form gains take 512 x 6 h^2 doubles per
+#: chunk (h = 10000 would be 2.2 TiB), 88 MB at h = 60
+MAX_HORIZON = 60
+#: most trajectory samples (steps of the closed loop): a million steps of a few hundred bytes
+MAX_TRACK_STEPS = 1_000_000
+#: fewest trajectory samples for a meaningful tracking run (and a half-time steady state)
+MIN_TRACK_STEPS = 10
 
 
 def add_arguments(p) -> None:
@@ -28,10 +57,15 @@ def add_arguments(p) -> None:
         default="mpc",
         help="closed-form MPC, PSO-MPC or constrained MPC (OSQP)",
     )
-    p.add_argument("--horizon", type=int, default=4, help="prediction horizon h (default 4)")
+    p.add_argument(
+        "--horizon",
+        type=integer(1, MAX_HORIZON, "terms beyond it weigh nothing; memory grows as h^2"),
+        default=4,
+        help=f"prediction horizon h (default 4, at most {MAX_HORIZON})",
+    )
     p.add_argument(
         "--ts",
-        type=float,
+        type=number(0.0, lo_open=True, what="a sampling period [s]"),
         default=None,
         help="sampling period [s] (default 0.033 for built-ins, the CSV spacing otherwise)",
     )
@@ -39,9 +73,16 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--plant", choices=["exact", "euler"], default="exact", help="unicycle integration (default exact arcs)"
     )
-    p.add_argument("--v-max", type=float, default=1.0, help="|v| limit [m/s] (default 1)")
-    p.add_argument("--omega-max", type=float, default=15.0, help="|omega| limit [rad/s] (default 15)")
-    p.add_argument("--seed", type=int, default=0, help="PSO seed (default 0)")
+    p.add_argument(
+        "--v-max", type=number(0.0, lo_open=True, what="a speed [m/s]"), default=1.0, help="|v| limit [m/s] (default 1)"
+    )
+    p.add_argument(
+        "--omega-max",
+        type=number(0.0, lo_open=True, what="a turn rate [rad/s]"),
+        default=15.0,
+        help="|omega| limit [rad/s] (default 15)",
+    )
+    p.add_argument("--seed", type=seed_type(), default=0, help="PSO seed (default 0)")
     p.add_argument("--out", default=None, help="directory for log.csv and tracking.png")
     add_json_flag(p)
 
@@ -124,22 +165,49 @@ def _write_log(res, file) -> None:
             f.flush() if k % 200 == 0 else None
 
 
+def _check_steps(duration: float, Ts: float, horizon: int, source: str) -> None:
+    """The number of samples a period ``Ts`` gives over ``duration``, within the limits."""
+    n = duration / Ts + 1
+    if n > MAX_TRACK_STEPS:
+        raise UserError(
+            f"--ts: {fmt_value(Ts)} s over the {duration:g} s of {source} gives {n:.3g} steps, above the limit "
+            f"{MAX_TRACK_STEPS}",
+            "--ts",
+        )
+    need = max(MIN_TRACK_STEPS, horizon + 1)
+    if n < need:
+        raise UserError(
+            f"--ts: {fmt_value(Ts)} s over the {duration:g} s of {source} gives {int(n)} samples, expected at least "
+            f"{need} (--ts at most {duration / (need - 1):.4g} s)",
+            "--ts",
+        )
+
+
 def run(args) -> int:
-    if args.horizon < 1:
-        raise UserError(f"--horizon: expected an integer >= 1, got {args.horizon}")
-    if args.ts is not None and not args.ts > 0:
-        raise UserError(f"--ts: expected > 0 s, got {args.ts}")
+    out_dir = check_output_dir(args.out, "--out", {"--trajectory": args.trajectory}) if args.out else None
+    q_start = parse_pose(args.start, "--start") if args.start is not None else None
     if args.trajectory in BUILTIN_TRAJECTORIES:
-        traj, q0 = builtin_trajectory(args.trajectory, Ts=args.ts or 0.033)
+        Ts = args.ts or 0.033
+        duration = float(builtin_trajectory(args.trajectory)[0].t[-1])
+        _check_steps(duration, Ts, args.horizon, f"trajectory {args.trajectory}")
+        traj, q0 = builtin_trajectory(args.trajectory, Ts=Ts)
     else:
-        if not Path(args.trajectory).is_file():
+        if not Path(args.trajectory).exists():
             raise UserError(
-                f"--trajectory: expected {' or '.join(sorted(BUILTIN_TRAJECTORIES))} or an existing CSV file, got {args.trajectory!r}"
+                f"--trajectory: expected {' or '.join(sorted(BUILTIN_TRAJECTORIES))} or an existing CSV file, "
+                f"got {args.trajectory!r}",
+                "--trajectory",
             )
+        check_input_file(args.trajectory, "--trajectory", text=True, what="CSV file")
+        t = read_csv_columns(args.trajectory, ("t", "x", "y"), min_rows=4)["t"]
+        duration = float(t[-1] - t[0])
+        Ts = args.ts if args.ts is not None else float(np.median(np.diff(t)))
+        if duration > 0 and Ts > 0:  # else the loader says what is wrong with the times
+            _check_steps(duration, Ts, args.horizon, args.trajectory)
         traj = load_trajectory_csv(args.trajectory, Ts=args.ts)
         q0 = traj.meta["q0"]
-    if args.start is not None:
-        q0 = parse_pose(args.start, "--start")
+    if q_start is not None:
+        q0 = q_start
     kw = dict(horizon=args.horizon, v_max=args.v_max, omega_max=args.omega_max)
     if args.controller == "pso":
         kw["seed"] = args.seed
@@ -157,8 +225,8 @@ def run(args) -> int:
         "start": list(q0),
         "outputs": {},
     }
-    if args.out:
-        d = Path(args.out)
+    if out_dir is not None:
+        d = out_dir
         d.mkdir(parents=True, exist_ok=True)
         _write_log(res, d / "log.csv")
         _plot(res, d / "tracking.png")

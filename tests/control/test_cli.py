@@ -61,9 +61,10 @@ def test_profile_json_outputs_and_exit_codes(capsys, tmp_path, path_csv):
     bad = tmp_path / "bad.csv"
     bad.write_text("x,y\n0,0\n1,oops\n2,1\n")
     rc, out, err = _run(capsys, ["profile", "--path", str(bad), "--at-max", "1", "--ar-max", "1.5", "--json"])
-    assert rc == 2 and out == "" and "row 3, column 'y'" in err and len(err.strip().splitlines()) == 1
+    assert rc == 2 and json.loads(out)["error"]["code"] == 2  # CLI.md: with --json, one error object on stdout
+    assert "row 3, column 'y'" in err and len(err.strip().splitlines()) == 1
     rc, _, err = _run(capsys, ["profile", "--path", str(path_csv), "--at-max", "-1", "--ar-max", "1.5"])
-    assert rc == 2 and "at_max" in err
+    assert rc == 2 and "--at-max" in err
 
 
 def test_track_json_and_outputs(capsys, tmp_path):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 from conftest import read_rows, summary, vservo, write_pngs
@@ -29,7 +31,7 @@ def _run(tmp_path, input_path, sample, *extra, camera=True, config=True, referen
 def _bad(tmp_path, *needles, **kw):
     rc, out, err = _run(tmp_path, **kw)
     assert rc == 2, err
-    assert out == ""
+    assert json.loads(out)["error"]["code"] == 2  # CLI.md: with --json, one error object on stdout
     assert "Traceback" not in err
     lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("libpng")]
     assert len(lines) == 1, err
