@@ -1,5 +1,5 @@
 """control: the approach phase -- paths, time-optimal velocity profiles, unicycle and
-differential-drive models, and trajectory-tracking controllers (closed-form MPC, PSO-MPC,
+THE robot model (differential drive with camera mount), and trajectory-tracking controllers (closed-form MPC, PSO-MPC,
 constrained MPC as a QP).
 
 Imports only ``vision`` (for ``wrap_angle``) and third-party libraries.
@@ -18,7 +18,7 @@ from ._mpc import (
 from ._paths import ClothoidPath, HermitePath, ParametricPath, Path, SplinePath, path_between_poses
 from ._profile import InfeasibleProfile, Profile, turning_points, velocity_profile
 from ._pso import PSOResult, PSOTracker, pso_minimize
-from ._robot import DiffDrive, Unicycle, unicycle_jacobian, unicycle_step
+from ._robot import CameraMount, DiffDrive, mount_pose, saturate, unicycle_rJq, unicycle_step, wTr_of
 from ._track import TRACKERS, Tracker, TrackResult, make_tracker, track
 from ._trajectory import (
     BUILTIN_TRAJECTORIES,
@@ -56,7 +56,6 @@ __all__ = [
     "Profile",
     "SplinePath",
     "Trajectory",
-    "Unicycle",
     "builtin_trajectory",
     "circle",
     "figure8",
@@ -68,7 +67,11 @@ __all__ = [
     "read_csv_columns",
     "trajectory_from_samples",
     "turning_points",
-    "unicycle_jacobian",
+    "unicycle_rJq",
+    "saturate",
+    "mount_pose",
+    "wTr_of",
+    "CameraMount",
     "unicycle_step",
     "velocity_profile",
 ]

@@ -155,7 +155,7 @@ def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar:
     return W, S
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Profile:
     """A velocity profile on a grid of path parameters (nodes ``0..N``).
 

@@ -27,7 +27,7 @@ from ._trajectory import Trajectory
 __all__ = ["PSOResult", "pso_minimize", "PSOTracker"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PSOResult:
     """Result of :func:`pso_minimize`: best point ``x`` (d,), cost ``f``, ``iterations``, ``evaluations``."""
 

@@ -12,7 +12,7 @@ from vservo.vision import Mat, Vec
 
 from ._mpc import MPCTracker, QPTracker, tracking_error
 from ._pso import PSOTracker
-from ._robot import DiffDrive, Unicycle
+from ._robot import DiffDrive
 from ._trajectory import Trajectory
 
 __all__ = ["Tracker", "TrackResult", "track", "make_tracker", "TRACKERS"]
@@ -44,7 +44,7 @@ def make_tracker(name: str, trajectory: Trajectory, **kw):
     return cls(trajectory, **kw)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TrackResult:
     """Log of a closed-loop run (N = trajectory length).
 
@@ -126,18 +126,18 @@ def track(
         Reset before the run.
     q0 : array_like, shape (3,), optional
         Start pose; default ``trajectory.meta["q0"]`` or the first reference pose.
-    plant : {"exact", "euler"} or Unicycle or DiffDrive
-        ``"exact"``/``"euler"``: a :class:`Unicycle` with limits ``v_max``, ``omega_max``
-        and that integration; a plant object is used as given.
+    plant : {"exact", "euler"} or DiffDrive
+        ``"exact"``/``"euler"``: a :class:`DiffDrive` without wheel limits, with limits
+        ``v_max``, ``omega_max`` and that integration; a plant object is used as given.
     v_max, omega_max : float
         Limits of the default plant [m/s, rad/s].
     """
     if isinstance(plant, str):
         if plant not in ("exact", "euler"):
-            raise ValueError(f"plant: expected 'exact', 'euler', a Unicycle or a DiffDrive, got {plant!r}")
-        plant = Unicycle(v_max=v_max, omega_max=omega_max, method=plant)
-    elif not isinstance(plant, (Unicycle, DiffDrive)):
-        raise TypeError(f"plant: expected 'exact', 'euler', Unicycle or DiffDrive, got {type(plant).__name__}")
+            raise ValueError(f"plant: expected 'exact', 'euler' or a DiffDrive, got {plant!r}")
+        plant = DiffDrive(omega_wheel_max=np.inf, v_max=v_max, omega_max=omega_max, method=plant)
+    elif not isinstance(plant, DiffDrive):
+        raise TypeError(f"plant: expected 'exact', 'euler' or DiffDrive, got {type(plant).__name__}")
     if q0 is None:
         q0 = trajectory.meta.get("q0", trajectory.q[0])
     q0 = np.asarray(q0, float)
@@ -158,9 +158,9 @@ def track(
         v, w = controller.command(k, q)
         dt[k] = clock() - t0
         Uc[k] = v, w
-        vs, ws = plant.saturate(v, w)
-        U[k] = vs, ws
-        q = plant.step(q, vs, ws, Ts)
+        u, _ = plant.saturate((v, w))
+        U[k] = u
+        q = plant.step(q, u, Ts)
     Q[n - 1] = q
     qr = trajectory.q
     E = tracking_error(Q, qr)

@@ -1,5 +1,5 @@
 """scenes: scene files (TOML), targets with ground-truth geometry, the off-screen renderer,
-and the robot + camera rig.
+and the robot (a :class:`vservo.control.DiffDrive` with its camera mount, ``scene.rig``).
 
 Importing ``scenes`` sets ``PYOPENGL_PLATFORM=egl`` (unless already set) before pyrender loads.
 
@@ -12,17 +12,13 @@ Importing ``scenes`` sets ``PYOPENGL_PLATFORM=egl`` (unless already set) before 
 from ._gl import GLUnavailable, gl_available
 from ._render import RenderOutput, cTgl, render, warm_up
 from ._scene import (
-    Rig,
-    Robot,
     Scene,
     Wall,
     builtin_scenes,
     line_rho_theta,
     load_scene,
-    mount_pose,
     polygon_area_centroid,
     scene_from_dict,
-    wTr_of,
 )
 from ._spec import SceneError
 from ._targets import TARGET_TYPES, Checker, Dots, Frame, Poster, Region, Tag, Tape, Target
@@ -34,17 +30,13 @@ __all__ = [
     "cTgl",
     "render",
     "warm_up",
-    "Rig",
-    "Robot",
     "Scene",
     "Wall",
     "builtin_scenes",
     "line_rho_theta",
     "load_scene",
-    "mount_pose",
     "polygon_area_centroid",
     "scene_from_dict",
-    "wTr_of",
     "SceneError",
     "TARGET_TYPES",
     "Checker",

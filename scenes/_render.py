@@ -46,7 +46,7 @@ def _recentre_depth(depth: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RenderOutput:
     """One rendered frame: ``rgb`` (H, W, 3) uint8 (contiguous), ``depth`` (H, W) float32 z-depth
     in metres at the pixel centres (0 where nothing was hit), the camera pose ``wTc`` and the camera."""

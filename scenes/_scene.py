@@ -19,59 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from vservo.vision import Camera, inv_T, make_T, rot_x, rot_z
+from vservo.control import CameraMount, DiffDrive
+from vservo.vision import Camera, inv_T, line_from_points, wrap_angle
 
 from ._spec import Fields, SceneError
 from ._targets import Target, target_from_fields
 
-__all__ = ["Rig", "Robot", "Scene", "Wall", "builtin_scenes", "load_scene", "mount_pose", "wTr_of"]
+__all__ = ["Scene", "Wall", "builtin_scenes", "load_scene"]
 
 BUILTIN_DIR = Path(__file__).parent / "builtin"
-
-#: camera axes in the robot frame for a level forward-looking camera: columns x_c, y_c, z_c
-rRc_LEVEL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-
-
-def wTr_of(q) -> np.ndarray:
-    """Robot pose ``wTr`` (4, 4) of the planar pose q = (x, y, phi)."""
-    x, y, phi = (float(v) for v in q)
-    return make_T(rot_z(phi), [x, y, 0.0])
-
-
-def mount_pose(xyz, tilt: float = 0.0, pan: float = 0.0) -> np.ndarray:
-    """``rTc``: camera at ``xyz`` [m] in the robot frame, pitched down by ``tilt`` and panned left by ``pan`` [rad]."""
-    return make_T(rot_z(pan) @ rRc_LEVEL @ rot_x(-tilt), xyz)
-
-
-@dataclass(frozen=True)
-class Rig:
-    """The camera mount on the robot: ``rTc`` at pan 0, and the pan joint axis (robot z)."""
-
-    xyz: tuple[float, float, float] = (0.1, 0.0, 0.3)
-    tilt: float = 0.0  # rad, positive looks down
-    pan: float = 0.0  # rad, fixed pan offset; the pan joint adds to it
-
-    @property
-    def rTc(self) -> np.ndarray:
-        return mount_pose(self.xyz, self.tilt, self.pan)
-
-    def wTc(self, q, pan: float = 0.0) -> np.ndarray:
-        """Camera pose in the world for robot pose q (and pan joint angle ``pan`` [rad])."""
-        return wTr_of(q) @ mount_pose(self.xyz, self.tilt, self.pan + pan)
-
-
-@dataclass(frozen=True)
-class Robot:
-    """Differential-drive robot: wheel radius and base [m], limits, footprint radius for collisions."""
-
-    wheel_radius: float = 0.05
-    wheel_base: float = 0.3
-    wheel_speed_max: float = 20.0  # rad/s
-    v_max: float = 0.5  # m/s
-    omega_max: float = 1.5  # rad/s
-    a_max: float = 0.5  # m/s^2, tangential
-    ar_max: float = 0.5  # m/s^2, radial
-    radius: float = 0.2  # m, footprint
 
 
 @dataclass(frozen=True)
@@ -92,7 +48,7 @@ class Wall:
         return float(np.linalg.norm(p - (p0 + s * d)) - self.thickness / 2)
 
 
-@dataclass
+@dataclass(eq=False)
 class Light:
     kind: str  # "directional", "point", "spot"
     color: np.ndarray
@@ -101,7 +57,7 @@ class Light:
     direction: np.ndarray | None = None
 
 
-@dataclass
+@dataclass(eq=False)
 class Scene:
     """A loaded scene. Build with :func:`load_scene`."""
 
@@ -109,8 +65,7 @@ class Scene:
     description: str
     source: str
     camera: Camera
-    robot: Robot
-    rig: Rig
+    robot: DiffDrive  # THE robot model (control); its ``mount`` is the camera rig
     goal: tuple[float, float, float]
     start: tuple[float, float, float]
     ground_size: tuple[float, float]
@@ -125,6 +80,11 @@ class Scene:
     _gl_scene: Any = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ queries
+    @property
+    def rig(self) -> CameraMount:
+        """The camera mount on the robot (``self.robot.mount``): ``rig.rTc``, ``rig.wTc(q)``."""
+        return self.robot.mount
+
     def target(self, name: str) -> Target:
         for t in self.targets:
             if t.name == name:
@@ -233,16 +193,13 @@ def _line_truth(camera: Camera, wTc, cTw, P0_w, P1_w, plane_w):
 
 
 def line_rho_theta(xy0, xy1) -> tuple[float, float]:
-    """(rho, theta) of the line through two normalized points: x cos(theta) + y sin(theta) = rho,
-    with rho >= 0 and theta in [-pi, pi)."""
-    d = np.asarray(xy1, float) - np.asarray(xy0, float)
-    n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
-    rho = float(n @ np.asarray(xy0, float))
+    """(rho, theta) of the line through two normalized points, x cos(theta) + y sin(theta) = rho,
+    as the unoriented representative (rho >= 0, theta in [-pi, pi)) of the one oriented line
+    :func:`vservo.vision.line_from_points` (ground truth has no edge polarity)."""
+    r, t = line_from_points(xy0, xy1)
+    rho, theta = float(r[0]), float(t[0])
     if rho < 0:
-        n, rho = -n, -rho
-    theta = math.atan2(n[1], n[0])
-    if theta >= math.pi:
-        theta -= 2 * math.pi
+        rho, theta = -rho, wrap_angle(theta + math.pi)
     return rho, theta
 
 
@@ -297,10 +254,12 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
     cam.check_unknown()
 
     rb = f.table_("robot", {})
-    robot = Robot(
-        wheel_radius=rb.num("wheel_radius", 0.05, positive=True),
-        wheel_base=rb.num("wheel_base", 0.3, positive=True),
-        wheel_speed_max=rb.num("wheel_speed_max", 20.0, positive=True),
+    wheel = (
+        rb.num("wheel_radius", 0.05, positive=True),
+        rb.num("wheel_base", 0.3, positive=True),
+        rb.num("wheel_speed_max", 20.0, positive=True),
+    )
+    robot_limits: dict[str, float] = dict(
         v_max=rb.num("v_max", 0.5, positive=True),
         omega_max=rb.num("omega_max", 1.5, positive=True),
         a_max=rb.num("a_max", 0.5, positive=True),
@@ -308,11 +267,12 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
         radius=rb.num("radius", 0.2, positive=True),
     )
     mt = rb.table_("mount", {})
-    rig = Rig(
+    rig = CameraMount(
         tuple(mt.vec("xyz", 3, [0.1, 0.0, 0.3])),
         math.radians(mt.num("tilt_deg", 0.0, lo=-89, hi=89)),
         math.radians(mt.num("pan_deg", 0.0, lo=-180, hi=180)),
     )
+    robot = DiffDrive(*wheel, mount=rig, **robot_limits)  # type: ignore[arg-type]
     mt.check_unknown()
     rb.check_unknown()
 
@@ -372,7 +332,6 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
         source=source,
         camera=camera,
         robot=robot,
-        rig=rig,
         goal=f.pose("goal"),
         start=f.pose("start"),
         ground_size=ground_size,

@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vservo.vision import make_T
+from vservo.vision import make_T, tag_corner_ids, tag_object_points
 
 from ._spec import Fields
 
@@ -41,7 +41,7 @@ TAG_FAMILIES = {
 }
 
 
-@dataclass
+@dataclass(eq=False)
 class Part:
     """A flat-coloured or textured triangle mesh in the target frame."""
 
@@ -200,10 +200,10 @@ class Tag(Target):
         total = size * img.shape[0] / side
         v, f, uv = quad(total, total, 0.0)
         self.parts.append(Part(v, f, np.ones(3), uv, cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)))
-        s = size / 2
-        for k, c in enumerate([(-s, s), (s, s), (s, -s), (-s, -s)]):
-            self._points.append((f"tag{self.marker_id}:{k}", np.array([c[0], c[1], 0.0])))
-        self._regions.append((f"tag{self.marker_id}", np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]])))
+        corners = tag_object_points(size)  # the one tag-corner model (vision), TL, TR, BR, BL
+        for cid, P in zip(tag_corner_ids([self.marker_id]), corners):
+            self._points.append((cid, P))
+        self._regions.append((f"tag{self.marker_id}", corners))
 
     @property
     def object_points(self) -> np.ndarray:

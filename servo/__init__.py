@@ -6,15 +6,17 @@ Importing ``servo`` does not import the CLI (``servo.app``).
 
 Typical use (what the teach loop and replay call)::
 
-    from vservo.servo import FeatureSet, IBVS, unicycle_jacobian, camera_mount, saturate
+    from vservo.control import CameraMount, DiffDrive
+    from vservo.servo import FeatureSet, IBVS, camera_jacobian
 
     s      = FeatureSet.from_points(xy, Z)            # xy (N, 2) normalized, Z (N,) [m]
     s_star = FeatureSet.from_points(xy_star, Z_star)  # from the reference image
-    rTc    = camera_mount(offset=(0.1, 0.0, 0.3), tilt=0.2)   # camera pose on the robot
-    cJq    = unicycle_jacobian(rTc)                   # (6, 2): (v, omega) -> camera twist
+    robot  = DiffDrive(r=0.05, b=0.3, omega_wheel_max=20.0, v_max=0.5, omega_max=1.5,
+                       mount=CameraMount(xyz=(0.1, 0.0, 0.3), tilt=0.2))  # THE robot model
+    cJq    = camera_jacobian(robot)                   # (6, 2): (v, omega) -> camera twist
     law    = IBVS(gain=0.5, L_from="mean", stop_error=1e-4)
     step   = law(s, s_star, cJq)                      # ServoStep(e, L, L_hat, q_dot, margin, ...)
-    (v, omega), scale = saturate(step.q_dot, [w_max, w_max], robot.wheel_matrix())
+    (v, omega), scale = robot.saturate(step.q_dot)    # the one saturation rule
     if step.converged: ...
 
 Other features: ``FeatureSet.from_lines(rho_theta, planes)``, ``FeatureSet.from_moments(xy,
@@ -36,7 +38,6 @@ from ._features import (
     MomentFeature,
     PointFeature,
     PoseFeature,
-    line_from_points,
     plane_inverse_depth,
     point_interaction,
     point_set_moments,
@@ -56,18 +57,7 @@ from ._laws import (
     robot_pose_error,
     stability_margin,
 )
-from ._robots import (
-    R_ROBOT_CAMERA_FORWARD,
-    FreeCamera,
-    Unicycle,
-    camera_mount,
-    check_visibility,
-    saturate,
-    unicycle_jacobian,
-    unicycle_rJq,
-    visibility,
-    wheel_speeds,
-)
+from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
 from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
 
 __all__ = [
@@ -90,7 +80,6 @@ __all__ = [
     "polygon_moments",
     "point_set_moments",
     "plane_inverse_depth",
-    "line_from_points",
     # estimation
     "L_CHOICES",
     "broyden_update",
@@ -112,15 +101,9 @@ __all__ = [
     "FastPointIBVS",
     # robots
     "FreeCamera",
-    "Unicycle",
-    "camera_mount",
-    "unicycle_rJq",
-    "unicycle_jacobian",
-    "wheel_speeds",
-    "saturate",
+    "camera_jacobian",
     "visibility",
     "check_visibility",
-    "R_ROBOT_CAMERA_FORWARD",
     # simulation
     "SimConfig",
     "SimResult",

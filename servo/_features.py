@@ -19,7 +19,7 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from vservo.vision import SE3, Camera, Mat, Vec, skew, thetau, wrap_angle
+from vservo.vision import SE3, Camera, Mat, Vec, line_from_points, skew, thetau, wrap_angle
 
 __all__ = [
     "Feature",
@@ -34,7 +34,6 @@ __all__ = [
     "polygon_moments",
     "point_set_moments",
     "plane_inverse_depth",
-    "line_from_points",
     "MOMENT_COMPONENTS",
 ]
 
@@ -132,21 +131,6 @@ class PointFeature:
 
 
 # ============================================================================ lines
-def line_from_points(P1_c, P2_c) -> tuple[float, float]:
-    r"""Image line ``(rho, theta)`` of the 3D line through ``P1_c``, ``P2_c`` (camera frame, (3,)).
-
-    The interpretation plane has normal ``n = P1 x P2``; the image line is
-    ``n1 x + n2 y + n3 = 0``, i.e. ``x cos(theta) + y sin(theta) = rho`` with
-    ``theta = atan2(n2, n1)``, ``rho = -n3 / |(n1, n2)|``. The orientation (the sign of
-    ``n``) follows the point order, so a line tracked with the same point order is continuous.
-    """
-    n = np.cross(np.asarray(P1_c, dtype=float), np.asarray(P2_c, dtype=float))
-    h = math.hypot(n[0], n[1])
-    if h < 1e-12:
-        raise ValueError("line_from_points: the line projects to a point (passes through the optical centre direction)")
-    return float(-n[2] / h), float(math.atan2(n[1], n[0]))
-
-
 @dataclass(frozen=True, slots=True)
 class LineFeature:
     r"""Image line ``s = (rho, theta)``, ``x cos(theta) + y sin(theta) = rho`` (normalized).
@@ -182,8 +166,16 @@ class LineFeature:
 
     @classmethod
     def from_points_on_plane(cls, P1_c, P2_c, plane) -> LineFeature:
-        """Line through two 3D points (camera frame) lying on ``plane = (A, B, C, D)``."""
-        rho, theta = line_from_points(P1_c, P2_c)
+        """Line through two 3D points (camera frame, in front of the camera) lying on
+        ``plane = (A, B, C, D)``; oriented by the point order (:func:`vservo.vision.line_from_points`)."""
+        P = np.asarray([P1_c, P2_c], dtype=float).reshape(2, 3)
+        if not (P[:, 2] > 1e-12).all():
+            raise ValueError("LineFeature.from_points_on_plane: expected points in front of the camera (Z > 0)")
+        xy = P[:, :2] / P[:, 2:3]
+        if np.linalg.norm(xy[1] - xy[0]) < 1e-12:
+            raise ValueError("LineFeature.from_points_on_plane: the line projects to a point")
+        r, t = line_from_points(xy[0], xy[1])
+        rho, theta = float(r[0]), float(t[0])
         A, B, C, D = (float(v) for v in np.asarray(plane, dtype=float).reshape(4))
         return cls(rho, theta, A, B, C, D)
 
@@ -260,16 +252,17 @@ def point_set_moments(xy, order: int = _ORDER) -> Mat:
     return m
 
 
-def plane_inverse_depth(n_c, d: float) -> tuple[float, float, float]:
-    r"""(A, B, C) with :math:`1/Z = A x + B y + C` for the plane ``n_c . P = d`` (camera frame).
+def plane_inverse_depth(plane) -> tuple[float, float, float]:
+    r"""(A', B', C') with :math:`1/Z = A' x + B' y + C'` for ``plane``.
 
-    ``n_c`` (3,) is the plane normal, ``d`` [m] its signed distance (``n_c . P = d`` for points P
-    on the plane, d != 0).
+    ``plane`` (4,) is THE plane convention of vservo: ``(A, B, C, D)`` with
+    :math:`A X + B Y + C Z + D = 0` for the points on it (camera frame, metres; ``D != 0``:
+    the plane does not contain the optical centre). Then :math:`1/Z = -(A x + B y + C)/D`.
     """
-    n = np.asarray(n_c, dtype=float).reshape(3)
-    if abs(d) < 1e-12:
-        raise ValueError("plane_inverse_depth: plane passes through the optical centre (d = 0)")
-    return float(n[0] / d), float(n[1] / d), float(n[2] / d)
+    A, B, C, D = (float(v) for v in np.asarray(plane, dtype=float).reshape(4))
+    if abs(D) < 1e-12:
+        raise ValueError("plane_inverse_depth: plane passes through the optical centre (D = 0)")
+    return -A / D, -B / D, -C / D
 
 
 def _region_moment_interaction(m: Mat, A: float, B: float, C: float) -> dict:

@@ -284,7 +284,7 @@ def robot_pose_error(cdTc: SE3, rTc: SE3) -> tuple[float, float, float]:
     return float(rdTr[0, 3]), float(rdTr[1, 3]), math.atan2(rdTr[1, 0], rdTr[0, 0])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PosturePBVS:
     r"""PBVS for the unicycle: the estimated pose error drives a posture controller.
 

@@ -38,12 +38,13 @@ from typing import Any
 import cv2
 import numpy as np
 
-from vservo.vision import SE3, Camera, as_pose, inv_T, make_T, thetau, thetau_to_R
+from vservo.control import CameraMount, DiffDrive
+from vservo.vision import SE3, Camera, as_pose, inv_T, line_from_points, make_T, thetau, thetau_to_R
 
 from ._errors import ServoError, SingularInteraction
-from ._features import FeatureSet, Hybrid25DFeature, LineFeature, MomentFeature, PoseFeature, line_from_points
+from ._features import FeatureSet, Hybrid25DFeature, LineFeature, MomentFeature, PoseFeature
 from ._laws import IBVS, PBVS, AdaptiveGain, Hybrid25D
-from ._robots import FreeCamera, Unicycle, camera_mount
+from ._robots import FreeCamera, camera_jacobian
 
 __all__ = ["SimConfig", "SimResult", "load_sim_config", "simulate", "FEATURE_KINDS"]
 
@@ -76,7 +77,7 @@ class SimConfig:
     border_px: float = 0.0
     stop_on_lost: bool = True
     retreat_factor: float = 10.0
-    unicycle: Unicycle | None = None
+    unicycle: DiffDrive | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -284,8 +285,8 @@ def load_sim_config(source) -> SimConfig:
         if not isinstance(mnt, dict):
             raise _bad("mount", "a table", mnt)
         offset = _matrix(mnt.get("offset", [0.0, 0.0, 0.3]), (3,), "mount.offset")
-        rTc = camera_mount(
-            offset,
+        mount = CameraMount(
+            tuple(offset),
             math.radians(_num(mnt, "tilt_deg", 0.0, name="mount.tilt_deg")),
             math.radians(_num(mnt, "yaw_deg", 0.0, name="mount.yaw_deg")),
         )
@@ -295,13 +296,13 @@ def load_sim_config(source) -> SimConfig:
         pan = uni.get("pan", False)
         if not isinstance(pan, bool):
             raise _bad("unicycle.pan", "true or false", pan)
-        unicycle = Unicycle(
-            rTc,
-            _num(uni, "wheel_radius", 0.05, positive=True, name="unicycle.wheel_radius"),
-            _num(uni, "wheel_base", 0.3, positive=True, name="unicycle.wheel_base"),
-            _num(uni, "max_wheel_speed", 10.0, positive=True, name="unicycle.max_wheel_speed"),
-            pan,
-            _num(uni, "max_pan_rate", 1.0, positive=True, name="unicycle.max_pan_rate"),
+        unicycle = DiffDrive(
+            r=_num(uni, "wheel_radius", 0.05, positive=True, name="unicycle.wheel_radius"),
+            b=_num(uni, "wheel_base", 0.3, positive=True, name="unicycle.wheel_base"),
+            omega_wheel_max=_num(uni, "max_wheel_speed", 10.0, positive=True, name="unicycle.max_wheel_speed"),
+            mount=mount,
+            pan_joint=pan,
+            pan_rate_max=_num(uni, "max_pan_rate", 1.0, positive=True, name="unicycle.max_pan_rate"),
         )
         if "start" not in doc or "goal" not in doc:
             raise ValueError(f"config key '{'start' if 'start' not in doc else 'goal'}': missing")
@@ -411,11 +412,11 @@ class _Measurer:
             n_c, d = np.array([0.0, 0.0, 1.0]), const
         if kind == "lines":
             feats = []
-            N = len(xy)
-            for i in range(N):
-                a, b = np.append(xy[i], 1.0), np.append(xy[(i + 1) % N], 1.0)
-                rho, theta = line_from_points(a, b)
-                feats.append(LineFeature(rho, theta, float(n_c[0]), float(n_c[1]), float(n_c[2]), -d))
+            rho, theta = line_from_points(xy, np.roll(xy, -1, axis=0))  # the polygon's edges, in order
+            for i in range(len(xy)):
+                feats.append(
+                    LineFeature(float(rho[i]), float(theta[i]), float(n_c[0]), float(n_c[1]), float(n_c[2]), -d)
+                )
             return FeatureSet(tuple(feats))
         if kind == "moments":
             ABC = n_c / d
@@ -472,7 +473,7 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     rng = np.random.default_rng(cfg.seed)
     meas = _Measurer(cfg, rng)
     uni = cfg.unicycle
-    robot: FreeCamera | Unicycle
+    robot: FreeCamera | DiffDrive
     if cfg.robot == "camera":
         robot = FreeCamera(cfg.max_linear, cfg.max_angular)
         pose_of = lambda st: st  # noqa: E731
@@ -516,7 +517,7 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
             break
         try:
             s = meas_features(wTc)
-            cJq = None if cfg.robot == "camera" else robot.jacobian(state)
+            cJq = None if isinstance(robot, FreeCamera) else camera_jacobian(robot, state)
             step = law(s, s_star, cJq, t=k * cfg.dt, q_dot0=q_dot0)
         except SingularInteraction:
             reason, steps = "singular", k
@@ -544,8 +545,8 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
         if q_dot0 is None:
             q_dot0 = step.q_dot_law
         q, _ = robot.saturate(step.q_dot)
-        if cfg.robot == "unicycle":
-            max_wheel = max(max_wheel, float(np.max(np.abs(robot.wheel_matrix()[:2] @ q))))  # type: ignore[union-attr]
+        if isinstance(robot, DiffDrive):
+            max_wheel = max(max_wheel, float(np.max(np.abs(robot.wheel_matrix() @ q))))
         state = robot.step(state, q, cfg.dt)
     wTc = pose_of(state)
     cdTc = inv_T(goal_wTc) @ wTc

@@ -34,7 +34,7 @@ __all__ = ["DotSet", "detect_dots", "circle_centre", "ellipse_conic"]
 _K5 = np.ones((5, 5), np.uint8)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DotSet:
     """Dots found in one image, in detection order (sorted by v, then u).
 

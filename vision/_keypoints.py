@@ -42,7 +42,7 @@ def detect_keypoints(image, method: str = "orb", n_features: int = 1000, mask=No
     return np.array([k.pt for k in kps], float), desc, np.array([k.size for k in kps], float)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KeypointMatches:
     """Inlier correspondences between the reference and the current image.
 

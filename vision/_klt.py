@@ -19,7 +19,7 @@ __all__ = ["KLTTracker", "TrackState"]
 _SUBPIX_CRIT = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TrackState:
     """Tracked points after one frame.
 

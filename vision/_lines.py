@@ -20,12 +20,13 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ._geometry import wrap_angle
 from ._image import as_gray, edge_offsets
 
 __all__ = ["LineSet", "detect_lines", "match_lines", "LineMatch", "line_from_points", "nearest_representative"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LineSet:
     """Lines found in one image, longest first.
 
@@ -50,10 +51,6 @@ class LineSet:
         return len(self.rho)
 
 
-def _wrap(a):
-    return (np.asarray(a, float) + np.pi) % (2 * np.pi) - np.pi
-
-
 def line_from_points(xy0, xy1) -> tuple[np.ndarray, np.ndarray]:
     """Oriented (ρ, θ) of the lines through normalized points ``xy0``, ``xy1`` (N, 2).
 
@@ -67,17 +64,17 @@ def line_from_points(xy0, xy1) -> tuple[np.ndarray, np.ndarray]:
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     theta = np.arctan2(n[:, 1], n[:, 0])
     rho = np.sum(n * a, axis=1)
-    return rho, _wrap(theta)
+    return rho, wrap_angle(theta)
 
 
 def nearest_representative(rho, theta, theta_ref) -> tuple[np.ndarray, np.ndarray]:
     """Choose (ρ, θ) or (−ρ, θ + π) so that θ is nearest ``theta_ref``; θ returned within π/2 of it."""
     rho = np.asarray(rho, float)
     theta = np.asarray(theta, float)
-    d = _wrap(theta - theta_ref)
+    d = wrap_angle(theta - theta_ref)
     flip = np.abs(d) > np.pi / 2
     rho2 = np.where(flip, -rho, rho)
-    d2 = np.where(flip, _wrap(d + np.pi), d)
+    d2 = np.where(flip, wrap_angle(d + np.pi), d)
     return rho2, theta_ref + d2
 
 
@@ -266,7 +263,7 @@ def _empty() -> LineSet:
     return LineSet(np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LineMatch:
     """Detected lines aligned to a list of K reference lines.
 
@@ -345,7 +342,7 @@ def match_lines(
         return LineMatch(idx, rho_o, th_o, cost_o)
     r_i, t_i = lines.rho[:, None], lines.theta[:, None]
     if oriented:
-        dth = _wrap(t_i - rt[None])
+        dth = wrap_angle(t_i - rt[None])
         rho_c = np.broadcast_to(r_i, dth.shape)
         th_c = rt[None] + dth
     else:

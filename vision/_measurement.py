@@ -52,7 +52,7 @@ def _ro(a, dtype=float):
     return a
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Measurement:
     """Features of one frame, aligned to a reference list (frozen; arrays are read-only).
 
@@ -114,6 +114,34 @@ class Measurement:
     def __len__(self) -> int:
         return len(self.ids)
 
+    def subset(self, keep) -> Measurement:
+        """The rows ``keep`` (indices, in that order) as a new measurement.
+
+        Per-row extras (arrays or tuples of length K) are sliced too; ``match`` is renumbered
+        ``0..len(keep)-1`` (the subset is its own detection list).
+        """
+        keep = np.asarray(keep, int).reshape(-1)
+        K = len(self)
+        extra = {}
+        for k, v in self.extra.items():
+            if isinstance(v, np.ndarray) and v.shape[:1] == (K,):
+                extra[k] = v[keep]
+            elif isinstance(v, tuple) and len(v) == K:
+                extra[k] = tuple(v[i] for i in keep)
+            else:
+                extra[k] = v
+        return Measurement(
+            kind=self.kind,
+            ids=tuple(self.ids[i] for i in keep),
+            values=self.values[keep],
+            uv_px=self.uv_px[keep],
+            valid=self.valid[keep],
+            match=np.arange(len(keep)),
+            t=self.t,
+            association=self.association,
+            extra=extra,
+        )
+
     @property
     def n_valid(self) -> int:
         return int(self.valid.sum())
@@ -167,7 +195,17 @@ class Measurement:
         uv = np.asarray(uv_px, float).reshape(-1, 2)
         ok = np.isfinite(uv).all(axis=1) if valid is None else np.asarray(valid, bool) & np.isfinite(uv).all(axis=1)
         xy = camera.pixel_to_normalized(np.nan_to_num(uv))
-        return cls("points", tuple(ids), xy, uv, ok, np.where(ok, np.arange(len(uv)), -1), t, association, extra)
+        return cls(
+            kind="points",
+            ids=tuple(ids),
+            values=xy,
+            uv_px=uv,
+            valid=ok,
+            match=np.where(ok, np.arange(len(uv)), -1),
+            t=t,
+            association=association,
+            extra=extra,
+        )
 
     @classmethod
     def from_lines(
@@ -190,15 +228,15 @@ class Measurement:
             if camera is None:
                 uv_px = np.zeros((len(rho), 2))
         return cls(
-            "lines",
-            tuple(ids),
-            np.column_stack([rho, th]),
-            uv_px,
-            ok,
-            np.where(ok, np.arange(len(rho)), -1),
-            t,
-            association,
-            extra,
+            kind="lines",
+            ids=tuple(ids),
+            values=np.column_stack([rho, th]),
+            uv_px=uv_px,
+            valid=ok,
+            match=np.where(ok, np.arange(len(rho)), -1),
+            t=t,
+            association=association,
+            extra=extra,
         )
 
 
@@ -299,15 +337,15 @@ def measure_dots(
     if reference is None:
         n = len(dots)
         return Measurement(
-            "points",
-            tuple(f"dot{k}" for k in range(n)),
-            camera.pixel_to_normalized(dots.uv_px),
-            dots.uv_px,
-            np.ones(n, bool),
-            np.arange(n),
-            t,
-            "reference",
-            extra,
+            kind="points",
+            ids=tuple(f"dot{k}" for k in range(n)),
+            values=camera.pixel_to_normalized(dots.uv_px),
+            uv_px=dots.uv_px,
+            valid=np.ones(n, bool),
+            match=np.arange(n),
+            t=t,
+            association="reference",
+            extra=extra,
         )
     _check_ref(reference, "points")
     pred = reference.uv_px if predicted_uv_px is None else np.asarray(predicted_uv_px, float)
@@ -323,7 +361,17 @@ def _points_from_index(ids, det_uv, idx, camera, t, association, extra) -> Measu
     xy = np.full((K, 2), np.nan)
     if ok.any():
         xy[ok] = camera.pixel_to_normalized(uv[ok])
-    return Measurement("points", tuple(ids), xy, uv, ok, idx, t, association, extra)
+    return Measurement(
+        kind="points",
+        ids=tuple(ids),
+        values=xy,
+        uv_px=uv,
+        valid=ok,
+        match=idx,
+        t=t,
+        association=association,
+        extra=extra,
+    )
 
 
 def _check_ref(reference, kind):
@@ -386,15 +434,15 @@ def measure_lines(
     if reference is None:
         n = len(lines)
         return Measurement(
-            "lines",
-            tuple(f"line{k}" for k in range(n)),
-            np.column_stack([lines.rho, lines.theta]),
-            mid,
-            np.ones(n, bool),
-            np.arange(n),
-            t,
-            "reference",
-            {"lines": lines, "endpoints_px": lines.endpoints_px, "oriented": True},
+            kind="lines",
+            ids=tuple(f"line{k}" for k in range(n)),
+            values=np.column_stack([lines.rho, lines.theta]),
+            uv_px=mid,
+            valid=np.ones(n, bool),
+            match=np.arange(n),
+            t=t,
+            association="reference",
+            extra={"lines": lines, "endpoints_px": lines.endpoints_px, "oriented": True},
         )
     _check_ref(reference, "lines")
     if oriented is None:
@@ -416,15 +464,15 @@ def measure_lines(
     ends = np.full((K, 2, 2), np.nan)
     ends[ok] = lines.endpoints_px[idx[ok]]
     return Measurement(
-        "lines",
-        reference.ids,
-        vals,
-        uv,
-        ok,
-        idx,
-        t,
-        "assignment",
-        {"lines": lines, "endpoints_px": ends, "oriented": oriented},
+        kind="lines",
+        ids=reference.ids,
+        values=vals,
+        uv_px=uv,
+        valid=ok,
+        match=idx,
+        t=t,
+        association="assignment",
+        extra={"lines": lines, "endpoints_px": ends, "oriented": oriented},
     )
 
 
@@ -452,15 +500,15 @@ def measure_regions(
     if reference is None:
         n = len(regs)
         return Measurement(
-            "regions",
-            tuple(f"region{k}" for k in range(n)),
-            vals_all,
-            c_all,
-            ~border,
-            np.arange(n),
-            t,
-            "reference",
-            {"regions": tuple(regs), "area_px": np.array([r.area_px for r in regs])},
+            kind="regions",
+            ids=tuple(f"region{k}" for k in range(n)),
+            values=vals_all,
+            uv_px=c_all,
+            valid=~border,
+            match=np.arange(n),
+            t=t,
+            association="reference",
+            extra={"regions": tuple(regs), "area_px": np.array([r.area_px for r in regs])},
         )
     _check_ref(reference, "regions")
     K = len(reference)
@@ -482,7 +530,17 @@ def measure_regions(
     uv[ok] = c_all[idx[ok]]
     per = tuple(regs[i] if i >= 0 else None for i in idx)
     area = np.array([r.area_px if r is not None else np.nan for r in per])
-    return Measurement("regions", reference.ids, vals, uv, ok, idx, t, "nearest", {"regions": per, "area_px": area})
+    return Measurement(
+        kind="regions",
+        ids=reference.ids,
+        values=vals,
+        uv_px=uv,
+        valid=ok,
+        match=idx,
+        t=t,
+        association="nearest",
+        extra={"regions": per, "area_px": area},
+    )
 
 
 def measure_keypoints(image, camera, matcher: KeypointMatcher, *, t: float = 0.0, mask=None) -> Measurement:
@@ -505,7 +563,15 @@ def measure_keypoints(image, camera, matcher: KeypointMatcher, *, t: float = 0.0
     if ok.any():
         xy[ok] = camera.pixel_to_normalized(uv_all[ok])
     return Measurement(
-        "points", tuple(matcher.ids()), xy, uv_all, ok, idx, t, "descriptor", {"model": mt.model, "matches": mt}
+        kind="points",
+        ids=tuple(matcher.ids()),
+        values=xy,
+        uv_px=uv_all,
+        valid=ok,
+        match=idx,
+        t=t,
+        association="descriptor",
+        extra={"model": mt.model, "matches": mt},
     )
 
 
@@ -513,14 +579,14 @@ def keypoint_reference(camera, matcher: KeypointMatcher) -> Measurement:
     """The reference measurement of a :class:`KeypointMatcher` (all its keypoints, valid)."""
     K = len(matcher)
     return Measurement(
-        "points",
-        tuple(matcher.ids()),
-        camera.pixel_to_normalized(matcher.ref_uv_px),
-        matcher.ref_uv_px,
-        np.ones(K, bool),
-        np.arange(K),
-        0.0,
-        "reference",
+        kind="points",
+        ids=tuple(matcher.ids()),
+        values=camera.pixel_to_normalized(matcher.ref_uv_px),
+        uv_px=matcher.ref_uv_px,
+        valid=np.ones(K, bool),
+        match=np.arange(K),
+        t=0.0,
+        association="reference",
     )
 
 

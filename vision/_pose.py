@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PoseSolution:
     """One PnP solution: ``cTt`` (4, 4) and its RMS reprojection error ``reproj_px`` [px]."""
 
@@ -176,7 +176,7 @@ def estimate_homography(ref_uv_px, uv_px, ransac_px: float = 2.0):
     return G, inl.ravel().astype(bool)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class HomographySolution:
     """One decomposition of a plane homography.
 

@@ -32,7 +32,7 @@ from ._image import as_gray, check_image
 __all__ = ["Region", "segment_regions", "region_moments_from_weights", "normalized_area_features", "match_regions"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Region:
     """One segmented region.
 

@@ -28,7 +28,7 @@ TAG_FAMILIES = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TagSet:
     """Tags found in one image, sorted by id.
 

@@ -20,14 +20,14 @@ Field-of-view policy (stated, and logged per step as ``status``):
 
 from __future__ import annotations
 
-import functools
 import math
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
+from vservo.control import CameraMount, DiffDrive
 from vservo.servo import (
     IBVS,
     PBVS,
@@ -39,9 +39,9 @@ from vservo.servo import (
     PoseFeature,
     PosturePBVS,
     ServoError,
+    camera_jacobian,
+    plane_inverse_depth,
     robot_pose_error,
-    saturate,
-    unicycle_jacobian,
 )
 from vservo.servo._features import _region_moment_interaction
 from vservo.vision import (
@@ -59,6 +59,7 @@ from vservo.vision import (
     measure_tags,
     predict_uv,
     solve_pnp,
+    wrap_angle,
 )
 
 __all__ = [
@@ -70,7 +71,6 @@ __all__ = [
     "StepResult",
     "StepState",
     "build_reference",
-    "command_limits",
     "servo_step",
 ]
 
@@ -84,8 +84,10 @@ SUPPORTED = {
 }
 
 
-#: a level camera looking forward: camera z = robot x, camera x = -robot y, camera y = -robot z
-FORWARD_rTc = ((0.0, 0.0, 1.0, 0.0), (-1.0, 0.0, 0.0, 0.0), (0.0, -1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+def _default_robot() -> DiffDrive:
+    """The robot without a scene or config (replay): the default scene's wheels and limits, a
+    level forward-looking camera at the robot origin (so that (v, omega) mean something)."""
+    return DiffDrive(r=0.05, b=0.3, omega_wheel_max=20.0, v_max=0.5, omega_max=1.5, mount=CameraMount())
 
 
 @dataclass(frozen=True)
@@ -114,13 +116,7 @@ class ServoConfig:
     pbvs_near_m: float = 0.08  # PBVS: posture law beyond this distance to the goal, (t, theta u) law within
     stop_pose_m: float = 0.002  # PBVS stop: estimated position error [m] ...
     stop_pose_rad: float = 0.003  # ... and heading error [rad]
-    # robot (differential drive) and camera mount
-    wheel_radius: float = 0.05
-    wheel_base: float = 0.3
-    wheel_speed_max: float = 20.0
-    v_max: float = 0.5
-    omega_max: float = 1.5
-    rTc: tuple = FORWARD_rTc  # camera pose on the robot; default level, forward, at the robot origin
+    robot: DiffDrive = field(default_factory=_default_robot)  # THE robot model, with its camera mount
     ransac_seed: int = 0  # OpenCV RNG seed, set before every step
 
     def __post_init__(self) -> None:
@@ -151,14 +147,23 @@ class ServoConfig:
         return cls(scheme=scheme, features=features, **{**over, **kw})
 
     @property
-    def rTc_array(self) -> np.ndarray:
-        return np.array(self.rTc, float)
+    def rTc(self) -> np.ndarray:
+        """The camera mount ``rTc`` (4, 4) of the robot."""
+        return self.robot.mount.rTc
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
         d["gain"] = list(self.gain) if isinstance(self.gain, (tuple, list)) else self.gain
         d["posture_gains"] = list(self.posture_gains)
-        d["rTc"] = [list(r) for r in self.rTc]
+        rb = self.robot
+        d["robot"] = {
+            "wheel_radius": rb.r,
+            "wheel_base": rb.b,
+            "wheel_speed_max": rb.omega_wheel_max,
+            "v_max": rb.v_max,
+            "omega_max": rb.omega_max,
+            "mount": rb.mount.to_dict(),
+        }
         return d
 
     @classmethod
@@ -172,15 +177,28 @@ class ServoConfig:
             d["gain"] = tuple(d["gain"])
         if "posture_gains" in d:
             d["posture_gains"] = tuple(d["posture_gains"])
-        if "rTc" in d:
-            d["rTc"] = tuple(map(tuple, np.asarray(d["rTc"], float)))
         try:
+            if "robot" in d:
+                rb = dict(d["robot"])
+                extra = sorted(
+                    set(rb) - {"wheel_radius", "wheel_base", "wheel_speed_max", "v_max", "omega_max", "mount"}
+                )
+                if extra:
+                    raise ValueError(f"[servo.robot].{extra[0]}: unknown key")
+                d["robot"] = DiffDrive(
+                    r=float(rb.get("wheel_radius", 0.05)),
+                    b=float(rb.get("wheel_base", 0.3)),
+                    omega_wheel_max=float(rb.get("wheel_speed_max", 20.0)),
+                    v_max=float(rb.get("v_max", 0.5)),
+                    omega_max=float(rb.get("omega_max", 1.5)),
+                    mount=CameraMount.from_dict(rb.get("mount", {})),
+                )
             return cls(**d)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{source}: [servo]: {exc}") from None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FeatureModel:
     """Known geometry of the reference features (optional; written to ``config.toml``).
 
@@ -239,7 +257,7 @@ class Reference:
         return self.measurement.ids
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StepState:
     """What one step hands to the next."""
 
@@ -251,7 +269,7 @@ class StepState:
     cTt: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StepResult:
     """The outcome of one frame."""
 
@@ -274,28 +292,6 @@ class StepResult:
 
 
 # --------------------------------------------------------------------------- helpers
-@functools.lru_cache(maxsize=8)
-def _robot_jacobian(rTc: tuple) -> np.ndarray:
-    """cJq (6, 2) of the mount, computed once per mount (it is constant; the step runs every frame)."""
-    J = unicycle_jacobian(np.array(rTc, float))
-    J.setflags(write=False)
-    return J
-
-
-@functools.lru_cache(maxsize=8)
-def _limits(r: float, b: float, wheel_max: float, v_max: float, omega_max: float):
-    W = np.array([[1 / r, b / (2 * r)], [1 / r, -b / (2 * r)], [1.0, 0.0], [0.0, 1.0]])
-    lim = np.array([wheel_max, wheel_max, v_max, omega_max])
-    W.setflags(write=False)
-    lim.setflags(write=False)
-    return lim, W
-
-
-def command_limits(cfg: ServoConfig):
-    """(limits, W): |W @ (v, omega)| <= limits for wheels, v_max and omega_max (read-only, cached)."""
-    return _limits(cfg.wheel_radius, cfg.wheel_base, cfg.wheel_speed_max, cfg.v_max, cfg.omega_max)
-
-
 _NEVER = 1e-300  # the laws' own stop test is unused: convergence is decided on pixels (and pose)
 MIN_KEYPOINTS_OK = 30
 DOT_AREA_RATIO = 1.8  # reference dots without a model: areas within this factor of the median
@@ -310,7 +306,15 @@ def _as_prediction(ref: Measurement, previous: Measurement) -> Measurement:
     vals = np.where(previous.valid[:, None], previous.values, ref.values)
     uv = np.where(previous.valid[:, None], previous.uv_px, ref.uv_px)
     return Measurement(
-        ref.kind, ref.ids, vals, uv, ref.valid, np.arange(len(ref)), ref.t, ref.association, dict(ref.extra)
+        kind=ref.kind,
+        ids=ref.ids,
+        values=vals,
+        uv_px=uv,
+        valid=ref.valid,
+        match=np.arange(len(ref)),
+        t=ref.t,
+        association=ref.association,
+        extra=dict(ref.extra),
     )
 
 
@@ -374,7 +378,7 @@ def _line_pattern_prediction(ref: Measurement, lines, f_px: float, max_angle_deg
         return None
     rr, rt = ref.values[ok, 0], ref.values[ok, 1]
     dr, dt = np.asarray(lines.rho, float), np.asarray(lines.theta, float)
-    dang = np.abs((dt[None, :] - rt[:, None] + np.pi) % (2 * np.pi) - np.pi)  # (K, N)
+    dang = np.abs(wrap_angle(dt[None, :] - rt[:, None]))  # (K, N)
     compat = dang < math.radians(max_angle_deg)
     cand = [np.flatnonzero(compat[j])[:5] for j in range(len(ok))]
     rows = np.column_stack([rr, np.cos(rt), np.sin(rt)])
@@ -413,7 +417,15 @@ def _line_pattern_prediction(ref: Measurement, lines, f_px: float, max_angle_deg
     vals = ref.values.copy()
     vals[ok, 0] = pred[best]
     return Measurement(
-        ref.kind, ref.ids, vals, ref.uv_px, ref.valid, np.arange(len(ref)), ref.t, ref.association, dict(ref.extra)
+        kind=ref.kind,
+        ids=ref.ids,
+        values=vals,
+        uv_px=ref.uv_px,
+        valid=ref.valid,
+        match=np.arange(len(ref)),
+        t=ref.t,
+        association=ref.association,
+        extra=dict(ref.extra),
     )
 
 
@@ -515,7 +527,7 @@ def _region_fs(meas: Measurement, camera: Camera, planes, valid, a_star, Z_star,
     regions = meas.extra.get("regions")
     for k in range(len(meas)):
         reg = regions[k] if regions is not None else None
-        A, B, C = _inverse_depth_plane(planes[k])
+        A, B, C = plane_inverse_depth(planes[k])
         if reg is None or not valid[k]:
             m = np.zeros((4, 4))
             m[0, 0] = 1.0
@@ -527,37 +539,7 @@ def _region_fs(meas: Measurement, camera: Camera, planes, valid, a_star, Z_star,
     return FeatureSet(tuple(feats), tuple(bool(v) for v in valid))
 
 
-def _inverse_depth_plane(plane) -> tuple[float, float, float]:
-    """(A, B, C) with 1/Z = A x + B y + C for the plane a X + b Y + c Z + d = 0."""
-    a, b, c, d = (float(v) for v in plane)
-    return -a / d, -b / d, -c / d
-
-
 # --------------------------------------------------------------------------- reference
-def subset_measurement(meas: Measurement, keep) -> Measurement:
-    """The rows ``keep`` of a reference measurement (its per-row extras sliced too)."""
-    keep = np.asarray(keep, int)
-    extra = {}
-    for k, v in meas.extra.items():
-        if isinstance(v, np.ndarray) and v.shape[:1] == (len(meas),):
-            extra[k] = v[keep]
-        elif isinstance(v, tuple) and len(v) == len(meas):
-            extra[k] = tuple(v[i] for i in keep)
-        else:
-            extra[k] = v
-    return Measurement(
-        meas.kind,
-        tuple(meas.ids[i] for i in keep),
-        meas.values[keep],
-        meas.uv_px[keep],
-        meas.valid[keep],
-        np.arange(len(keep)),
-        meas.t,
-        meas.association,
-        extra,
-    )
-
-
 def build_reference(
     image,
     camera: Camera,
@@ -582,7 +564,7 @@ def build_reference(
             area = np.asarray(meas.extra["area_px"], float)
             med = np.median(area)
             keep = np.flatnonzero((area > med / DOT_AREA_RATIO) & (area < med * DOT_AREA_RATIO))
-            meas = subset_measurement(meas, keep)
+            meas = meas.subset(keep)
     elif kind == "tags":
         meas = measure_tags(image, camera)
     elif kind == "lines":
@@ -626,7 +608,7 @@ def build_reference(
                 f"reference image: {len(missing)} of the configuration's {len(model.ids)} {kind} not found "
                 f"(e.g. {missing[0]!r}); was the config written for this reference?"
             )
-        meas = subset_measurement(meas, [pos[fid] for fid in model.ids])
+        meas = meas.subset([pos[fid] for fid in model.ids])
     if kind in ("lines", "regions") and model.planes_cd is None:
         # no geometry: assume a fronto-parallel plane at Z_default
         model = replace(model, planes_cd=np.tile([0.0, 0.0, 1.0, -model.Z_default], (K, 1)))
@@ -641,7 +623,7 @@ def build_reference(
 def _plane_depths(meas: Measurement, planes) -> np.ndarray:
     out = np.empty(len(meas))
     for k in range(len(meas)):
-        A, B, C = _inverse_depth_plane(planes[k])
+        A, B, C = plane_inverse_depth(planes[k])
         x, y = meas.values[k] if meas.valid[k] else (0.0, 0.0)
         inv = A * x + B * y + C
         out[k] = 1.0 / inv if inv > 0 else np.nan
@@ -664,8 +646,8 @@ def servo_step(
     K = len(meas)
     pred = predict_uv(ref, meas if meas.n_valid else state.previous)
     n_valid = meas.n_valid
-    rTc = cfg.rTc_array
-    cJq = _robot_jacobian(tuple(map(tuple, rTc)))
+    rTc = cfg.rTc
+    cJq = camera_jacobian(cfg.robot)
     err_px = meas.error_px(ref)
     min_needed = min(cfg.min_features, K)
     if cfg.features == "keypoints":
@@ -736,7 +718,7 @@ def servo_step(
                     s_star = FeatureSet.from_lines(ref.values, model.planes_cd, valid=tuple(map(bool, ref.valid)))
                     law = replace(law, L_from="desired")
                 else:
-                    Zs = np.array([1.0 / max(_inverse_depth_plane(p)[2], 1e-6) for p in model.planes_cd])
+                    Zs = np.array([1.0 / max(plane_inverse_depth(p)[2], 1e-6) for p in model.planes_cd])
                     a_star = np.where(ref.valid, ref.values[:, 0], 1.0)
                     comps = ("xn", "yn", "an")
                     s = _region_fs(meas, camera, model.planes_cd, valid, a_star, Zs, comps)
@@ -795,8 +777,7 @@ def servo_step(
     status = "ok" if frac >= 1.0 else "partial"
     if status == "partial":
         q = q * frac  # slow down while features are missing
-    lim, W = command_limits(cfg)
-    q, scale = saturate(q, lim, W)
+    q, scale = cfg.robot.saturate(q)
     small = err_px < cfg.stop_px
     if cfg.scheme == "pbvs":  # PBVS stops on its own (task-space) error; pixels are a sanity bound
         small = small and pose_ok

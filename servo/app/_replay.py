@@ -95,7 +95,7 @@ class InputError(ValueError):
     """Bad input (file, folder, bag, calibration, reference, config): one line naming it."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Frame:
     """One frame of a recording.
 

@@ -30,7 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vservo.control import DiffDrive, MPCTracker, path_between_poses, tracking_error, unicycle_step, velocity_profile
+from vservo.control import MPCTracker, path_between_poses, tracking_error, unicycle_step, velocity_profile
 from vservo.scenes import Dots, Poster, Scene, Tag, render
 from vservo.vision import (
     Camera,
@@ -49,9 +49,7 @@ from ._pipeline import (
     ServoConfig,
     StepState,
     build_reference,
-    command_limits,
     servo_step,
-    subset_measurement,
 )
 from ._runfolder import CsvLog, RunFolder, VideoOut
 
@@ -97,7 +95,7 @@ class TeachError(RuntimeError):
     """The run itself failed (not bad input): e.g. the handoff criterion was never met."""
 
 
-@dataclass
+@dataclass(eq=False)
 class TeachOptions:
     scene: Scene
     out: Path
@@ -311,7 +309,7 @@ def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) 
     if found < need:
         raise ValueError(f"reference image: found {found} {kind} on the scene's targets (need at least {need})")
     keep = np.array(keep)
-    sub = subset_measurement(meas, keep)
+    sub = meas.subset(keep)
     if pts_w:
         # a common target frame: the fitted plane of the points (z = 0 when coplanar)
         P_w = np.array(pts_w)
@@ -379,19 +377,7 @@ class _Interrupted(Exception):
 
 def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overrides: dict | None = None) -> ServoConfig:
     """The servo configuration of a teach run: the scene's robot and camera mount."""
-    rb = scene.robot
-    return ServoConfig.defaults_for(
-        scheme,
-        features,
-        dt=dt,
-        wheel_radius=rb.wheel_radius,
-        wheel_base=rb.wheel_base,
-        wheel_speed_max=rb.wheel_speed_max,
-        v_max=rb.v_max,
-        omega_max=rb.omega_max,
-        rTc=tuple(map(tuple, scene.rig.rTc)),
-        **(overrides or {}),
-    )
+    return ServoConfig.defaults_for(scheme, features, dt=dt, robot=scene.robot, **(overrides or {}))
 
 
 def run_teach(opt: TeachOptions) -> dict:
@@ -497,7 +483,6 @@ def run_teach(opt: TeachOptions) -> dict:
         # ------------------------------------------------------------ approach
         t0_phase, step0 = t, step
         rb = scene.robot
-        wheel = DiffDrive(rb.wheel_radius, rb.wheel_base, rb.wheel_speed_max)
 
         def plan(q_from, v_start):
             path = approach_path(q_from, pregoal, goal)
@@ -506,7 +491,7 @@ def run_teach(opt: TeachOptions) -> dict:
                 at_max=rb.a_max,
                 ar_max=rb.ar_max,
                 v_max=rb.v_max,
-                wheel=wheel,
+                wheel=rb,
                 v_start=min(max(v_start, 0.0), 0.9 * rb.v_max),
                 v_end=0.0,
             )
@@ -522,9 +507,6 @@ def run_teach(opt: TeachOptions) -> dict:
         planned_all = [planned]
         summary["planned_time_s"] = float(profile.traversal_time)
         summary["path_length_m"] = float(path.length)
-        lim, W = command_limits(cfg)
-        from vservo.servo import saturate
-
         handoff_state = None
         matchers = {}
         k, waited, unseen, seen, replans, last_blind = 0, 0, 0, 0, 0, 0
@@ -583,7 +565,7 @@ def run_teach(opt: TeachOptions) -> dict:
                 break
             if k < n_traj - 1:
                 v, w = tracker.command(kk, q_est)
-                (v, w), scale = saturate([v, w], lim, W)
+                (v, w), scale = rb.saturate([v, w])
             else:  # the profile is done: wait (standing) for the handoff criterion
                 v, w, scale = 0.0, 0.0, 1.0
             _log_row(logf, step, t, "approach", q_true, q_est, v, w, res, scale, traj.x[kk], traj.y[kk], localized)

@@ -88,7 +88,12 @@ def test_border_weights():
 
 
 def test_config_round_trip():
-    cfg = ServoConfig(scheme="hybrid", features="tags", gain=(3.0, 0.5, 20.0), rTc=tuple(map(tuple, np.eye(4))))
+    from vservo.control import CameraMount, DiffDrive
+
+    robot = DiffDrive(
+        r=0.04, b=0.25, omega_wheel_max=15.0, v_max=0.4, omega_max=1.0, mount=CameraMount((0.1, 0.0, 0.3), 0.1)
+    )
+    cfg = ServoConfig(scheme="hybrid", features="tags", gain=(3.0, 0.5, 20.0), robot=robot)
     assert ServoConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match=r"\[servo\]\.bogus: unknown key"):
         ServoConfig.from_dict({**cfg.to_dict(), "bogus": 1})

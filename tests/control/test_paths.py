@@ -5,7 +5,6 @@ from _cases import clothoid_turn, figure8_path, spline8_path
 from vservo.control import (
     DiffDrive,
     ParametricPath,
-    Unicycle,
     load_path_csv,
     load_path_toml,
     path_between_poses,
@@ -151,11 +150,16 @@ def test_diff_drive_wheels_and_saturation():
     wR, wL = dd.wheel_speeds(0.5, 2.0)
     np.testing.assert_allclose([wR, wL], [(0.5 + 0.3) / 0.05, (0.5 - 0.3) / 0.05], atol=1e-12)
     np.testing.assert_allclose(dd.from_wheels(wR, wL), (0.5, 2.0), atol=1e-12)
-    v, w = dd.saturate(1.5, 4.0)  # wheels 42 and 18 rad/s -> scaled by 20/42
+    (v, w), scale = dd.saturate((1.5, 4.0))  # wheels 42 and 18 rad/s -> scaled by 20/42
+    np.testing.assert_allclose(scale, 20.0 / 42.0, atol=1e-12)
     np.testing.assert_allclose(w / v, 4.0 / 1.5, atol=1e-12)
     np.testing.assert_allclose(max(map(abs, dd.wheel_speeds(v, w))), 20.0, atol=1e-12)
-    assert dd.saturate(0.2, 0.1) == (0.2, 0.1)
+    u, scale = dd.saturate((0.2, 0.1))
+    assert u.tolist() == [0.2, 0.1] and scale == 1.0
     np.testing.assert_allclose(dd.v_limit(2.0), 0.05 * 20 / (1 + 0.3), atol=1e-12)
-    assert Unicycle(1.0, 15.0).saturate(2.0, -20.0) == (1.0, -15.0)
+    # body limits: the same rule (one factor for the whole command, direction kept)
+    u, scale = DiffDrive(omega_wheel_max=np.inf, v_max=1.0, omega_max=15.0).saturate((2.0, -20.0))
+    np.testing.assert_allclose(u, (1.0, -10.0), atol=1e-12)
+    assert scale == 0.5
     with pytest.raises(ValueError, match="DiffDrive.r"):
         DiffDrive(r=0.0)

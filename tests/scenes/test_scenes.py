@@ -9,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from vservo.scenes import SceneError, builtin_scenes, line_rho_theta, load_scene, mount_pose, wTr_of
+from vservo.control import mount_pose, wTr_of
+from vservo.scenes import SceneError, builtin_scenes, line_rho_theta, load_scene
 from vservo.vision import inv_T
 
 MINIMAL = """

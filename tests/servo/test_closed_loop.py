@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from vservo.control import CameraMount, DiffDrive
 from vservo.servo import (
     IBVS,
     PBVS,
@@ -18,8 +19,6 @@ from vservo.servo import (
     PoseFeature,
     PosturePBVS,
     SwitchingIBVSPBVS,
-    Unicycle,
-    camera_mount,
     load_sim_config,
     simulate,
 )
@@ -235,8 +234,8 @@ def test_unicycle_saturation_active():
 
 @pytest.mark.parametrize("q0", [(-0.5, 0.3, 0.2), (-0.4, -0.3, -0.5), (-0.3, 0.2, -0.6)])
 def test_posture_pbvs_from_lateral_offsets(q0):
-    rTc = camera_mount((0.1, 0.05, 0.3), math.radians(10))
-    robot = Unicycle(rTc, max_wheel_speed=4.0)
+    robot = DiffDrive(r=0.05, b=0.3, omega_wheel_max=4.0, mount=CameraMount((0.1, 0.05, 0.3), math.radians(10)))
+    rTc = robot.mount.rTc
     law = PosturePBVS(rTc, gamma=0.5, k=1.5, h=1.0, stop_error=1e-3)
     wTcd = robot.camera_pose([0.0, 0.0, 0.0])
     q = np.array(q0, dtype=float)

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from vservo.control import CameraMount, DiffDrive, saturate
 from vservo.servo import (
     IBVS,
     AdaptiveGain,
@@ -21,17 +22,13 @@ from vservo.servo import (
     PoseFeature,
     SingularInteraction,
     StabilityWarning,
-    Unicycle,
     broyden_update,
-    camera_mount,
     continuous_start,
     depth_from_motion,
     depth_from_pose,
     pinv_checked,
     polygon_moments,
-    saturate,
     stability_margin,
-    wheel_speeds,
 )
 from vservo.vision import Camera, exp_twist, make_T, rot_z, thetau_to_R
 
@@ -162,9 +159,9 @@ def test_saturation_scales_whole_vector():
     q, k = saturate([2.0, -1.0, 0.5], [1.0, 10.0, 10.0])
     np.testing.assert_allclose(q, [1.0, -0.5, 0.25], atol=1e-15)
     assert k == pytest.approx(0.5)
-    rob = Unicycle(camera_mount((0.1, 0, 0.3)), wheel_radius=0.05, wheel_base=0.3, max_wheel_speed=4.0)
+    rob = DiffDrive(r=0.05, b=0.3, omega_wheel_max=4.0, mount=CameraMount((0.1, 0, 0.3)))
     u, k = rob.saturate([1.0, 2.0])
-    wr, wl = wheel_speeds(*u, 0.05, 0.3)
+    wr, wl = rob.wheel_speeds(*u)
     assert max(abs(wr), abs(wl)) == pytest.approx(4.0, abs=1e-12)
     assert u[1] / u[0] == pytest.approx(2.0, abs=1e-12)  # ratio kept
     u2, k2 = rob.saturate([0.01, 0.01])

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from vservo.control import CameraMount, DiffDrive, mount_pose
 from vservo.servo import (
     MOMENT_COMPONENTS,
     Hybrid25DFeature,
@@ -21,12 +22,10 @@ from vservo.servo import (
     MomentFeature,
     PointFeature,
     PoseFeature,
-    Unicycle,
-    camera_mount,
-    line_from_points,
+    camera_jacobian,
     plane_inverse_depth,
 )
-from vservo.vision import exp_twist, inv_T, log_T, make_T, thetau_to_R, wrap_angle
+from vservo.vision import exp_twist, inv_T, line_from_points, log_T, make_T, thetau_to_R, wrap_angle
 
 EPS = 1e-6
 REL = 1e-6
@@ -126,7 +125,7 @@ def _polygon_feature(T, poly, comps, a_star, Z_star):
     cT = inv_T(T)
     n = cT[:3, :3] @ np.array([0.0, 0.0, 1.0])
     d = float(n @ cT[:3, 3])
-    return MomentFeature.from_polygon(xy, plane_inverse_depth(n, d), comps, a_star, Z_star)
+    return MomentFeature.from_polygon(xy, plane_inverse_depth(np.append(n, -d)), comps, a_star, Z_star)
 
 
 def _point_set_feature(T, poly, comps, a_star, Z_star):
@@ -209,9 +208,11 @@ def test_hybrid25d_interaction(wTc, wTcd, P):
     pan=st.one_of(st.none(), st.floats(-1.5, 1.5)),
 )
 def test_unicycle_jacobian_matches_mounted_camera_kinematics(offset, tilt, yaw, q, pan):
-    robot = Unicycle(camera_mount(offset, tilt, yaw), pan=pan is not None)
+    robot = DiffDrive(
+        r=0.05, b=0.3, omega_wheel_max=np.inf, mount=CameraMount(offset, tilt, yaw), pan_joint=pan is not None
+    )
     q = np.array(list(q) + ([pan] if pan is not None else []))
-    J = robot.jacobian(q)
+    J = camera_jacobian(robot, q)
     assert J.shape == (6, robot.dof)
     T0 = robot.camera_pose(q)
     cols = []
@@ -226,12 +227,24 @@ def test_unicycle_jacobian_matches_mounted_camera_kinematics(offset, tilt, yaw, 
 
 def test_forward_camera_axes():
     """No tilt: camera z = robot x, camera x = -robot y, camera y = -robot z."""
-    R = camera_mount()[:3, :3]
+    R = mount_pose()[:3, :3]
     np.testing.assert_allclose(R[:, 2], [1, 0, 0], atol=1e-15)
     np.testing.assert_allclose(R[:, 0], [0, -1, 0], atol=1e-15)
     np.testing.assert_allclose(R[:, 1], [0, 0, -1], atol=1e-15)
     # tilted down by 0.3 rad: the optical axis points below the horizon
-    assert camera_mount(tilt=0.3)[2, 2] == pytest.approx(-math.sin(0.3), abs=1e-12)
+    assert mount_pose(tilt=0.3)[2, 2] == pytest.approx(-math.sin(0.3), abs=1e-12)
+    # panned left by pi/2: the optical axis is robot y
+    np.testing.assert_allclose(mount_pose(pan=math.pi / 2)[:3, 2], [0, 1, 0], atol=1e-15)
+
+
+def test_camera_jacobian_is_cVr_rJq():
+    """Without a pan joint, cJq is the mount's twist transform applied to rJq (the one rule)."""
+    from vservo.vision import twist_transform
+
+    robot = DiffDrive(mount=CameraMount((0.1, 0.05, 0.3), 0.2, 0.1))
+    np.testing.assert_allclose(
+        camera_jacobian(robot), twist_transform(inv_T(robot.mount.rTc)) @ robot.rJq(), atol=1e-15
+    )
 
 
 def test_fd_check_can_fail():
@@ -246,5 +259,5 @@ def test_fd_check_can_fail():
     assert_rel(L, L_fd)
     with pytest.raises(AssertionError):
         assert_rel(L_bad, L_fd)
-    rho, theta = line_from_points([0.1, 0.2, 1.0], [0.3, -0.1, 1.5])
-    assert math.isfinite(rho) and -math.pi <= theta < math.pi
+    rho, theta = line_from_points([0.1, 0.2], [0.3 / 1.5, -0.1 / 1.5])
+    assert math.isfinite(rho[0]) and -math.pi <= theta[0] < math.pi
