@@ -1,0 +1,261 @@
+r"""Monte Carlo sweeps on dask.distributed: ``results.csv`` one row per run, resumable, deterministic.
+
+:func:`run_sweep` runs the runs of a :class:`~._sweep_spec.SweepSpec` not yet in
+``DIR/results.csv`` on a dask cluster: a local one of ``workers`` processes by default (spawned,
+one thread each: one renderer per process, nothing rendered in the client), or an existing one
+by its scheduler address (``dask scheduler`` + ``dask worker``, dask-jobqueue, Kubernetes). Tasks
+are batches of runs (:func:`batch_size`), so the scheduler's ~1 ms per task stays small next to
+the runs. Each finished batch's rows are appended and flushed at once, so a killed sweep loses
+only the batches in flight; running the same spec into the same folder again skips the runs
+already recorded. When all runs are in, ``results.csv`` is rewritten sorted by run (atomically)
+and the report (``summary.json``, plots) is drawn from it.
+
+Every column of a row except ``wall_time_s`` depends only on the spec and the run index.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ._cliutil import to_jsonable
+from ._runfolder import _cell
+from ._sweep_spec import SweepSpec
+from ._sweep_tasks import COLUMNS, run_batch
+
+__all__ = ["SweepResult", "run_sweep", "read_results", "batch_size", "results_columns"]
+
+log = logging.getLogger("vservo")
+
+#: aim at ~16 tasks per worker (load balance at the end, a moving progress bar), ...
+TASKS_PER_WORKER = 16
+#: ... but at most this many runs per task: what a kill loses per worker (sim runs: ~0.1 s each)
+MAX_BATCH = {"sim": 50, "teach": 1, "python": 50}
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep did; ``to_dict()`` is the ``vservo sweep --json`` object (CLI.md)."""
+
+    summary: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dict(self.summary)
+
+
+def results_columns(spec: SweepSpec) -> list[str]:
+    """``run, seed``, the varied keys (their drawn values), the task's columns, ``wall_time_s``."""
+    return ["run", "seed", *spec.varied, *COLUMNS[spec.task], "wall_time_s"]
+
+
+def batch_size(spec: SweepSpec, todo: int, workers: int) -> int:
+    """Runs per task: the spec's ``batch_size``, else ~``TASKS_PER_WORKER`` tasks per worker."""
+    if spec.batch_size:
+        return spec.batch_size
+    return max(1, min(MAX_BATCH[spec.task], math.ceil(todo / max(1, workers * TASKS_PER_WORKER))))
+
+
+def read_results(path) -> tuple[list[str], list[dict]]:
+    """Header and rows (strings) of a ``results.csv``; a torn last line (killed mid-write) is dropped."""
+    path = Path(path)
+    text = path.read_text()
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    lines = text.splitlines()
+    if not lines:
+        return [], []
+    reader = csv.reader(lines)
+    header = next(reader)
+    rows = [dict(zip(header, r)) for r in reader if len(r) == len(header)]
+    return header, rows
+
+
+def _format(row: dict, columns: list[str]) -> list[str]:
+    return [_cell(row.get(c)) for c in columns]
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(to_jsonable(obj), indent=2))
+    tmp.replace(path)
+
+
+def _prepare(spec: SweepSpec, out: Path) -> tuple[list[str], set[int]]:
+    """Check that DIR is new or holds this spec's sweep; returns the columns and the runs done."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out: {out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    columns = results_columns(spec)
+    spec_copy = out / "spec.toml"
+    results = out / "results.csv"
+    if spec_copy.exists():
+        if spec_copy.read_text() != spec.text:
+            raise ValueError(
+                f"--out: {out} holds the results of another spec ({spec_copy} differs from {spec.path}); "
+                "use a new folder"
+            )
+    elif results.exists():
+        raise ValueError(f"--out: {results} exists but no spec.toml beside it: not a sweep folder of vservo")
+    else:
+        spec_copy.write_text(spec.text)
+    done: set[int] = set()
+    if results.exists():
+        header, rows = read_results(results)
+        if header and header != columns:
+            raise ValueError(f"--out: {results}: expected the columns {columns}, found {header}")
+        done = {int(r["run"]) for r in rows}
+        # rewrite without a torn last line, so that appended rows start on a line of their own
+        with open(results, newline="") as f:
+            text = f.read()
+        if text and not text.endswith("\n"):
+            with open(results, "w", newline="") as f:
+                f.write(text[: text.rfind("\n") + 1])
+    return columns, done
+
+
+def _client(workers: int | None, scheduler: str | None):
+    """A dask client: to ``scheduler`` or to a new local cluster of ``workers`` spawned processes."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    # spawned workers: a forked process hangs once its parent has a GL context (RENDERING.md)
+    dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
+    for name in ("distributed", "tornado"):  # their INFO lines and shutdown noise are not ours to show
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ValueError(f"--scheduler: cannot reach a dask scheduler at {scheduler!r} ({exc})") from None
+        return client, None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,  # no dashboard server
+        silence_logs=logging.ERROR,
+    )
+    return Client(cluster), cluster
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    report: bool = True,
+) -> SweepResult:
+    """Run the spec's runs missing from ``out/results.csv``; write rows, ``summary.json``, plots.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        From :func:`load_sweep_spec`.
+    out : path
+        The sweep folder (created; a folder of another spec is refused with ``ValueError``).
+    workers : int, optional
+        Worker processes of the local cluster (default: the number of cores).
+    scheduler : str, optional
+        Address of an existing dask scheduler (``tcp://host:port``); then ``workers`` is unused.
+    """
+    from tqdm import tqdm
+
+    from ._sweep_report import write_report
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    columns, done = _prepare(spec, out)
+    todo = [i for i in range(spec.runs) if i not in done]
+    summary_path = out / "summary.json"
+    base = {"spec": str(spec.path), "spec_digest": spec.digest, "task": spec.task, "runs": spec.runs}
+    _write_json(summary_path, {**base, "status": "running", "runs_done": len(done)})
+    memory: dict[int, list[float]] = {}
+    n_workers = 0
+    interrupted = False
+    if todo:
+        client, cluster = _client(workers, scheduler)
+        try:
+            n_workers = len(client.nthreads()) if scheduler else (workers or os.cpu_count() or 1)
+            if scheduler:
+                client.wait_for_workers(1, timeout=60)
+                n_workers = len(client.nthreads())
+            bs = batch_size(spec, len(todo), n_workers)
+            payload = spec.payload()
+            [payload_f] = client.scatter([payload], broadcast=True)
+            batches = [todo[k : k + bs] for k in range(0, len(todo), bs)]
+            from distributed import as_completed
+
+            futures = [client.submit(run_batch, payload_f, b, pure=False) for b in batches]
+            bar = tqdm(
+                total=spec.runs,
+                initial=len(done),
+                unit="run",
+                file=sys.stderr,
+                disable=None if progress else True,
+                dynamic_ncols=True,
+                smoothing=0.1,
+            )
+            with open(out / "results.csv", "a", newline="") as f:
+                w = csv.writer(f)
+                if f.tell() == 0:
+                    w.writerow(columns)
+                    f.flush()
+                try:
+                    for fut in as_completed(futures):
+                        res = fut.result()
+                        fut.release()
+                        w.writerows(_format(r, columns) for r in res["rows"])
+                        f.flush()
+                        memory.setdefault(res["pid"], []).append(res["rss_mb"])
+                        bar.update(len(res["rows"]))
+                except KeyboardInterrupt:
+                    interrupted = True
+                finally:
+                    bar.close()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    header, rows = read_results(out / "results.csv")
+    if not interrupted and len({int(r["run"]) for r in rows}) >= spec.runs:
+        rows.sort(key=lambda r: int(r["run"]))
+        tmp = out / "results.csv.tmp"
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            w.writerows([r[c] for c in header] for r in rows)
+        tmp.replace(out / "results.csv")
+    wall = time.perf_counter() - t0
+    summary = {
+        **base,
+        "status": "interrupted" if interrupted else "done",
+        "runs_done": len(rows),
+        "runs_this_call": len(rows) - len(done),
+        "workers": n_workers,
+        "scheduler": scheduler or "local",
+        "wall_time_s": wall,
+        "runs_per_s": (len(rows) - len(done)) / wall if wall > 0 and todo else math.nan,
+        "worker_rss_mb": {
+            str(pid): {"first": m[0], "last": m[-1], "max": max(m), "batches": len(m)} for pid, m in memory.items()
+        },
+    }
+    outputs = {"results": str(out / "results.csv"), "spec": str(out / "spec.toml"), "summary": str(summary_path)}
+    if report and rows:
+        rep, plots = write_report(spec, rows, out)
+        summary.update(rep)
+        outputs.update(plots)
+    summary["outputs"] = outputs
+    _write_json(summary_path, summary)
+    if interrupted:
+        raise KeyboardInterrupt
+    return SweepResult(summary)

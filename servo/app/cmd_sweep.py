@@ -1,0 +1,57 @@
+"""``vservo sweep``: a Monte Carlo sweep on dask.distributed; ``DIR/results.csv`` one row per run.
+
+Exit codes: 0 the sweep ran (whatever the runs' outcomes: they are its result), 2 bad input (the
+spec, the folder, an unreachable scheduler), 130 interrupted (the rows so far kept; run the same
+command again to resume). With ``--json`` standard output is one JSON object with ``runs``,
+``runs_done``, ``converged``, ``success_rate``, ``success_rate_ci95``, ``failures``, ``workers``,
+``wall_time_s``, ``runs_per_s``, ``outputs`` (CLI.md).
+"""
+
+from __future__ import annotations
+
+import logging
+
+from ._cliutil import EXIT_OK, UserError, add_json_flag, emit_json
+
+HELP = "Monte Carlo sweep of sim or teach runs on dask (local cluster or --scheduler); resumable"
+
+log = logging.getLogger("vservo")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("spec", metavar="SPEC", help="sweep spec (TOML, see CLI.md)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="sweep folder (the same folder resumes)")
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (default: cores)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS", help="an existing dask scheduler, tcp://HOST:PORT")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_json_flag(parser)
+
+
+def run(args) -> int:
+    from ._sweep import run_sweep
+    from ._sweep_spec import load_sweep_spec
+
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers: expected an integer >= 1, got {args.workers}")
+    spec = load_sweep_spec(args.spec)  # ValueError naming the key -> exit 2
+    res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
+    s = res.to_dict()
+    if args.json:
+        emit_json(s)
+    else:
+        lo, hi = s.get("success_rate_ci95", [float("nan")] * 2)
+        log.info(
+            "%d/%d runs: %d converged of %d served (%.1f %%, 95 %% CI %.1f-%.1f %%), failures %s; %d workers, %.1f runs/s",
+            s["runs_done"],
+            s["runs"],
+            s.get("converged", 0),
+            s.get("runs_served", 0),
+            100 * s.get("success_rate", float("nan")),
+            100 * lo,
+            100 * hi,
+            s.get("failures", {}),
+            s["workers"],
+            s["runs_per_s"],
+        )
+    return EXIT_OK
