@@ -34,7 +34,7 @@ from ._cliutil import (
     setup_logging,
 )
 
-COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay"]
+COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay", "sweep"]
 
 #: errno values of an OSError that are the user's path at fault (exit 2), not ours
 _PATH_ERRNOS = {
