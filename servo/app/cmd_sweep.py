@@ -11,18 +11,30 @@ from __future__ import annotations
 
 import logging
 
-from ._cliutil import EXIT_OK, UserError, add_json_flag, emit_json
+from ._cliutil import EXIT_OK, UserError, add_json_flag, check_input_file, check_output_dir, emit_json, integer
 
 HELP = "Monte Carlo sweep of sim or teach runs on dask (local cluster or --scheduler); resumable"
 
 log = logging.getLogger("vservo")
+
+#: most local worker processes: each loads NumPy, OpenCV and a renderer (~200-400 MB)
+MAX_WORKERS = 256
+#: most runs in one sweep: the runs to do are listed up front (one int each) and results.csv
+#: holds one row per run (~200 bytes): 10 million runs is 2 GB of results
+MAX_RUNS = 10_000_000
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("spec", metavar="SPEC", help="sweep spec (TOML, see CLI.md)")
     parser.add_argument("--out", required=True, metavar="DIR", help="sweep folder (the same folder resumes)")
     g = parser.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (default: cores)")
+    g.add_argument(
+        "--workers",
+        type=integer(1, MAX_WORKERS, "each is a process of a few hundred MB"),
+        default=None,
+        metavar="N",
+        help="local worker processes (default: cores)",
+    )
     g.add_argument("--scheduler", default=None, metavar="ADDRESS", help="an existing dask scheduler, tcp://HOST:PORT")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     add_json_flag(parser)
@@ -32,9 +44,11 @@ def run(args) -> int:
     from ._sweep import run_sweep
     from ._sweep_spec import load_sweep_spec
 
-    if args.workers is not None and args.workers < 1:
-        raise UserError(f"--workers: expected an integer >= 1, got {args.workers}")
+    check_input_file(args.spec, "SPEC", text=True, what="TOML file")
+    check_output_dir(args.out, "--out")  # the same folder resumes: its spec copy may be SPEC
     spec = load_sweep_spec(args.spec)  # ValueError naming the key -> exit 2
+    if spec.runs > MAX_RUNS:
+        raise UserError(f"SPEC {args.spec}: runs = {spec.runs} is above the limit {MAX_RUNS}", "runs")
     res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
     s = res.to_dict()
     if args.json:

@@ -79,6 +79,10 @@ def files(tmp_path_factory) -> dict[str, str]:
     (d / "sim_steps.toml").write_text(sim.replace("max_steps = 500", "max_steps = 1000000000"))
     (d / "sim_fx.toml").write_text(sim.replace("fx = 800.0", "fx = 1e308"))
     (d / "sim_syntax.toml").write_text("[camera\nfx = 1\n")
+    base = ROOT / "data" / "sweeps" / "camera_4points.toml"
+    spec = f'seed = 1\ntask = "sim"\nbase = "{base}"\n[vary]\nstart_translation_m = [0.0, 0.5]\n'
+    (d / "sweep.toml").write_text("runs = 4\n" + spec)
+    (d / "sweep_runs.toml").write_text("runs = 1000000000000\n" + spec)
     # a folder of frames and a teach-like run folder holding its reference
     frames = d / "frames"
     frames.mkdir()

@@ -149,6 +149,17 @@ CASES = [
     ("replay-out-holds-reference", "replay {frames} --reference {run}/reference.png --camera {cam_yaml} --out {run}", 2, "--out"),
     ("replay-out-is-file", "replay {frames} --reference {img_png} --camera {cam_yaml} --out {file_txt}", 2, "--out"),
     ("replay-out-readonly", "replay {frames} --reference {img_png} --camera {cam_yaml} --out {ro}/o", 2, "--out"),
+    # ------------------------------------------------------------------ sweep
+    ("sweep-spec-missing", "sweep {missing} --out {tmp}/s", 2, "SPEC"),
+    ("sweep-spec-binary", "sweep {binary_bin} --out {tmp}/s", 2, "SPEC"),
+    ("sweep-spec-syntax", "sweep {sim_syntax_toml} --out {tmp}/s", 2, "SPEC"),
+    ("sweep-runs-limit", "sweep {sweep_runs_toml} --out {tmp}/s", 2, "runs"),
+    ("sweep-workers-zero", "sweep {sweep_toml} --out {tmp}/s --workers 0", 2, "--workers"),
+    ("sweep-workers-limit", "sweep {sweep_toml} --out {tmp}/s --workers 100000", 2, "--workers"),
+    ("sweep-out-is-file", "sweep {sweep_toml} --out {file_txt}", 2, "--out"),
+    ("sweep-out-under-file", "sweep {sweep_toml} --out {file_txt}/s", 2, "--out"),
+    ("sweep-out-readonly", "sweep {sweep_toml} --out {ro}/s", 2, "--out"),
+    ("sweep-out-empty", "sweep {sweep_toml} --out ''", 2, "--out"),
 ]
 # fmt: on
 
