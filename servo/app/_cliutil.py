@@ -451,3 +451,11 @@ def setup_logging(verbose: bool = False) -> None:
 
 def add_json_flag(parser) -> None:
     parser.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+
+
+def add_force_flag(parser) -> None:
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a non-empty folder: remove what this command writes there first (nothing else)",
+    )

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
-from ._runfolder import read_log
+from ._runfolder import read_log, write_atomic
 
 __all__ = ["teach_plots", "replay_plots"]
 
@@ -22,9 +23,12 @@ def _plt():
 
 
 def _save(plt, fig, path: Path, out: dict, key: str) -> None:
+    """Save atomically (a temporary file renamed): an interrupt never leaves a truncated image."""
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)
+    write_atomic(path, buf.getvalue())
     out[key] = str(path)
 
 
@@ -159,8 +163,6 @@ def replay_plots(run_dir) -> dict:
     for a in axes:
         a.grid(alpha=0.3)
     axes[0].set_title("replay: error, command and margin per frame (red: lost/unreadable)")
-    fig.tight_layout()
-    p = run_dir / "replay.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return {"plot": str(p)}
+    out: dict[str, str] = {}
+    _save(plt, fig, run_dir / "replay.png", out, "plot")
+    return out

@@ -1,49 +1,191 @@
 """Run folders: ``log.csv`` flushed row by row, ``summary.json``, ``config.toml``, video, frames.
 
-A run that fails midway keeps what it wrote: the log is flushed after every row and the
-summary is rewritten at the end whatever happened (with ``"interrupted": true`` on SIGINT).
+Nothing lost, nothing stale, nothing of the user's overwritten:
+
+- a folder that is not empty is refused unless ``--force``, which removes what the command
+  writes (:data:`TEACH_OUTPUTS`, :data:`REPLAY_OUTPUTS` and the outputs the previous run listed
+  in its ``summary.json``), and only that (:func:`prepare_run_folder`);
+- ``summary.json`` is written first with ``"status": "running"`` and replaced at the end with
+  ``"status": "done"``, so no kill leaves an earlier run's success beside a new log;
+- each step's log rows are written with one ``write`` system call (no torn row after kill -9)
+  and flushed; JSON, TOML and plots are written to a temporary file and renamed (atomic).
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 import tomli_w
 
-from ._cliutil import to_jsonable
+from ._cliutil import UserError, to_jsonable
 
-__all__ = ["CsvLog", "RunFolder", "VideoOut", "read_log"]
+__all__ = [
+    "CsvLog",
+    "RunFolder",
+    "VideoOut",
+    "read_log",
+    "prepare_run_folder",
+    "write_atomic",
+    "fresh_folder",
+    "finish_failed",
+    "TEACH_OUTPUTS",
+    "REPLAY_OUTPUTS",
+]
+
+#: what ``teach`` writes into its folder (``--force`` removes these, and only these)
+TEACH_OUTPUTS = (
+    "log.csv",
+    "features.csv",
+    "summary.json",
+    "config.toml",
+    "reference.png",
+    "video.mp4",
+    "planned_path.csv",
+    "path.png",
+    "error.png",
+    "commands.png",
+    "features.png",
+    "run.mcap",
+    "frames/",
+)
+#: what ``replay`` writes into its folder
+REPLAY_OUTPUTS = ("log.csv", "summary.json", "video.mp4", "replay.png", "run.mcap")
+
+
+def write_atomic(path, data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename:
+    a reader (or a kill) sees the old file or the new one, never a part."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data.encode() if isinstance(data, str) else data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def prepare_run_folder(path, force: bool, outputs: tuple[str, ...], name: str = "--out", create: bool = False) -> Path:
+    """Make ``path`` ready for a run: new, empty, or (``force``) cleared of what the command writes.
+
+    A non-empty folder without ``force`` raises :class:`UserError` listing a few entries. With
+    ``force``, removes ``outputs`` (names; ``"frames/"`` a folder of ``frame_*.png``) and the
+    files the previous run listed under ``outputs`` in its ``summary.json`` when they are inside
+    the folder; anything else stays.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{name} {p}: is a file, expected a folder", name)
+    if p.is_dir():
+        entries = sorted(e.name for e in p.iterdir())
+        if entries and not force:
+            shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+            raise UserError(
+                f"{name} {p}: folder is not empty ({shown}); use --force to replace a previous run's outputs "
+                "there (and only those), or give a new folder",
+                name,
+            )
+        if entries:
+            _clear(p, outputs)
+    if create:
+        p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def fresh_folder(path) -> Path:
+    """``path`` if it does not exist, else the first of ``path-2``, ``path-3``, ... that does not."""
+    p = Path(path)
+    k = 2
+    while p.exists():
+        p = Path(f"{path}-{k}")
+        k += 1
+    return p
+
+
+def finish_failed(path, exc: BaseException) -> None:
+    """Replace a ``"running"`` summary left by a run that raised: ``"done"``, not converged, the error."""
+    p = Path(path) / "summary.json"
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return
+    if not isinstance(doc, dict) or doc.get("status") != "running":
+        return
+    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    doc.update(status="done", converged=False, error=f"{type(exc).__name__}: {msg}")
+    write_atomic(p, json.dumps(to_jsonable(doc), indent=2))
+
+
+def _clear(p: Path, outputs: tuple[str, ...]) -> None:
+    names = {o.rstrip("/") for o in outputs}
+    try:
+        prev = json.loads((p / "summary.json").read_text()).get("outputs", {})
+        for f in prev.values() if isinstance(prev, dict) else ():
+            q = Path(str(f))
+            if q.parent.resolve() == p.resolve():
+                names.add(q.name)
+    except (OSError, ValueError, AttributeError):
+        pass
+    for n in names:
+        q = p / n
+        if q.is_dir() and not q.is_symlink():
+            for f in q.glob("frame_*.png"):
+                f.unlink()
+            with_other = any(q.iterdir())
+            if not with_other:
+                q.rmdir()
+        elif q.exists() or q.is_symlink():
+            q.unlink()
+    for q in p.glob(".*.tmp"):  # temporary files of a killed run
+        q.unlink()
 
 
 class CsvLog:
-    """A CSV log with a fixed header, flushed after every row."""
+    """A CSV log with a fixed header; each call's rows reach the file in one ``write`` system call.
+
+    Unbuffered: a process killed at any moment (even ``kill -9``) leaves whole rows only.
+    """
 
     def __init__(self, path: Path, columns: list[str]):
         self.path = Path(path)
         self.columns = list(columns)
-        self._f = open(self.path, "w", newline="")  # noqa: SIM115 (closed by close(); a log lives across steps)
-        self._w = csv.writer(self._f)
-        self._w.writerow(self.columns)
-        self._f.flush()
+        self._fd: int | None = os.open(str(self.path), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._write([self.columns])
         self.rows = 0
+
+    def _write(self, rows) -> None:
+        buf = io.StringIO()
+        csv.writer(buf).writerows(rows)
+        data = buf.getvalue().encode()
+        if self._fd is None:
+            raise ValueError(f"{self.path}: log is closed")
+        while data:  # a regular file takes it whole; a short write is finished, never interleaved
+            n = os.write(self._fd, data)
+            data = data[n:]
 
     def write(self, row: dict) -> None:
         self.write_many([row])
 
     def write_many(self, rows: list[dict]) -> None:
-        """Several rows (one step's), flushed once."""
-        self._w.writerows([_cell(r.get(c)) for c in self.columns] for r in rows)
-        self._f.flush()
+        """Several rows (one step's), written at once."""
+        self._write([_cell(r.get(c)) for c in self.columns] for r in rows)
         self.rows += len(rows)
 
+    @property
+    def closed(self) -> bool:
+        return self._fd is None
+
     def close(self) -> None:
-        if not self._f.closed:
-            self._f.close()
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def _cell(v) -> str:
@@ -108,6 +250,8 @@ class RunFolder:
             raise ValueError(f"--out: {self.path} exists and is not a folder")
         self.path.mkdir(parents=True, exist_ok=True)
         self.outputs: dict[str, str] = {}
+        # first of all: no earlier run's summary may stand beside this run's log
+        self.write_summary({"converged": False, "stop_rule": None}, status="running")
 
     def file(self, name: str, key: str | None = None) -> Path:
         p = self.path / name
@@ -117,13 +261,14 @@ class RunFolder:
 
     def write_json(self, name: str, obj, key: str | None = None) -> Path:
         p = self.file(name, key)
-        tmp = p.with_suffix(p.suffix + ".tmp")
-        tmp.write_text(json.dumps(to_jsonable(obj), indent=2))
-        tmp.replace(p)
-        return p
+        return write_atomic(p, json.dumps(to_jsonable(obj), indent=2))
 
-    def write_summary(self, summary: dict) -> dict:
-        """Attach the outputs written so far to ``summary`` and write ``summary.json`` (atomically)."""
+    def write_summary(self, summary: dict, status: str = "done") -> dict:
+        """Attach the outputs written so far to ``summary`` and write ``summary.json`` (atomically).
+
+        ``status`` is ``"running"`` for the summary written at the start, ``"done"`` at the end.
+        """
+        summary["status"] = status
         summary["outputs"] = dict(self.outputs)
         summary["outputs"]["summary"] = str(self.file("summary.json"))
         self.write_json("summary.json", summary, "summary")
@@ -131,8 +276,7 @@ class RunFolder:
 
     def write_toml(self, name: str, obj: dict, key: str | None = None) -> Path:
         p = self.file(name, key)
-        p.write_text(tomli_w.dumps(_toml_clean(obj)))
-        return p
+        return write_atomic(p, tomli_w.dumps(_toml_clean(obj)))
 
 
 def _toml_clean(obj):

@@ -20,6 +20,7 @@ import errno
 import importlib
 import json
 import re
+import signal
 import sys
 import traceback
 
@@ -33,6 +34,7 @@ from ._cliutil import (
     input_of,
     setup_logging,
 )
+from ._signals import Interrupted, Interrupts, exit_code_of
 
 COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay", "sweep"]
 
@@ -189,16 +191,25 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_BAD_INPUT
     as_json = bool(getattr(args, "json", False))
+    guard = Interrupts()
     try:
-        return int(modules[args.command].run(args) or 0)
+        with guard:
+            rc = int(modules[args.command].run(args) or 0)
     except SystemExit:
         raise
     except BaseException as exc:  # noqa: BLE001 - every way out gets its exit code and one line
+        if isinstance(exc, KeyboardInterrupt) and guard.signum is not None:
+            exc = Interrupted(guard.signum)  # the signal that came first names the exit code
         code, msg, inp = classify(exc)
         if debug or getattr(args, "debug", False):
             traceback.print_exc(file=sys.stderr)
         report_error(args.command, code, msg, inp, as_json)
         return code
+    if guard.signum is not None:  # the command finished its cleanup after a signal: interrupted
+        if rc != exit_code_of(guard.signum):
+            print(f"vservo {args.command}: interrupted ({signal.Signals(guard.signum).name})", file=sys.stderr)
+        return exit_code_of(guard.signum)
+    return rc
 
 
 if __name__ == "__main__":

@@ -6,13 +6,14 @@ import sys
 import time
 from pathlib import Path
 
-from ._cliutil import add_json_flag, check_output_dir
+from ._cliutil import add_force_flag, add_json_flag, check_output_dir
 
 HELP = "teach on the default scene from its default start, into a new run folder (runs/demo-<time>)"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--out", help="run folder (default: runs/demo-<date>-<time>)")
+    p.add_argument("--out", help="run folder (default: a new runs/demo-<date>-<time>)")
+    add_force_flag(p)
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
     p.add_argument(
         "--features", choices=["dots", "tags", "lines", "regions", "keypoints"], help="features (default: dots)"
@@ -21,10 +22,13 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ._teach import TeachError, run_teach
-    from .cmd_teach import options_from_args, report
+    from ._runfolder import fresh_folder
+    from .cmd_teach import execute, options_from_args
 
-    out = check_output_dir(args.out if args.out is not None else f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
+    if args.out is None:  # a new folder, numbered if that second's name is taken
+        out = check_output_dir(fresh_folder(f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}"))
+    else:
+        out = check_output_dir(args.out)
     ns = _Args(
         scene="default",
         reference=None,
@@ -39,15 +43,10 @@ def run(args) -> int:
         max_steps=600,
         seed=0,
         json=args.json,
+        force=args.force,
     )
     opt = options_from_args(ns, out)
-    try:
-        summary = run_teach(opt)
-    except TeachError:
-        import json
-
-        summary = json.loads((out / "summary.json").read_text())
-    code = report(summary, args.json)
+    code, summary = execute(opt, args.json)
     if not args.json:
         outs = summary["outputs"]
         print(

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ._cliutil import (
     EXIT_OK,
+    add_force_flag,
     add_json_flag,
     check_input_file,
     check_output_dir,
@@ -16,6 +17,7 @@ from ._cliutil import (
     number,
     read_image_arg,
 )
+from ._runfolder import REPLAY_OUTPUTS, finish_failed, prepare_run_folder
 
 HELP = "replay recorded frames (video, image folder, ROS bag) through the servo step: features, error, command"
 
@@ -39,7 +41,13 @@ def add_arguments(p) -> None:
         metavar="TOML",
         help="a teach run's config.toml (robot, mount, scheme, features, gains, feature model)",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (log.csv, summary.json, video.mp4, plot)")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder (log.csv, summary.json, video.mp4, plot); new or empty, unless --force",
+    )
+    add_force_flag(p)
     p.add_argument("--topic", help="image topic of the bag (default: the raw image topic with the most messages)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video.mp4")
     p.add_argument("--no-plots", action="store_true", help="do not draw replay.png")
@@ -72,6 +80,7 @@ def run(args) -> int:
         check_input_file(args.config, "--config", text=True, what="TOML file")
     inputs = {"INPUT": args.input, "--reference": args.reference, "--camera": args.camera, "--config": args.config}
     check_output_dir(args.out, "--out", inputs)
+    prepare_run_folder(args.out, args.force, REPLAY_OUTPUTS)
     opt = ReplayOptions(
         input=Path(args.input),
         reference=Path(args.reference),
@@ -87,7 +96,11 @@ def run(args) -> int:
         progress=not args.json,
         max_frames=args.max_frames,
     )
-    summary = run_replay(opt)
+    try:
+        summary = run_replay(opt)
+    except BaseException as exc:
+        finish_failed(args.out, exc)
+        raise
     if args.json:
         emit_json(summary)
     else:

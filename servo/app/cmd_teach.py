@@ -10,6 +10,7 @@ from ._cliutil import (
     EXIT_FAILED,
     EXIT_OK,
     UserError,
+    add_force_flag,
     add_json_flag,
     check_camera,
     check_output_dir,
@@ -21,6 +22,7 @@ from ._cliutil import (
     read_image_arg,
     seed_type,
 )
+from ._runfolder import TEACH_OUTPUTS, finish_failed, prepare_run_folder
 
 HELP = "teach by showing: approach with MPC, then servo on image features, in a rendered scene"
 
@@ -43,7 +45,8 @@ def add_arguments(p) -> None:
         choices=["dots", "tags", "lines", "regions", "keypoints"],
         help="features to servo on (default: the scene's first kind: dots, tags, lines, regions, keypoints)",
     )
-    p.add_argument("--out", required=True, help="run folder to write")
+    p.add_argument("--out", required=True, help="run folder to write (new or empty, unless --force)")
+    add_force_flag(p)
     p.add_argument("--save-frames", action="store_true", help="save servo-phase frames as lossless PNGs in frames/")
     p.add_argument("--no-video", action="store_true", help="do not write video.mp4")
     p.add_argument(
@@ -130,6 +133,7 @@ def options_from_args(args, out: Path):
         inputs["--scene"] = args.scene
     check_output_dir(out, "--out", inputs)
     check_scene(scene, start or scene.start, args.dt, args.standoff, ref is not None)
+    prepare_run_folder(out, getattr(args, "force", False), TEACH_OUTPUTS)  # last: nothing refused after it
     return TeachOptions(
         scene=scene,
         out=out,
@@ -170,14 +174,22 @@ def report(summary: dict, as_json: bool) -> int:
     return EXIT_OK if summary["converged"] else EXIT_FAILED
 
 
-def run(args) -> int:
+def execute(opt, as_json: bool) -> tuple[int, dict]:
+    """Run teach, report it; a run that raised leaves a finished summary saying why."""
+    import json
+
     from ._teach import TeachError, run_teach
 
-    opt = options_from_args(args, check_output_dir(args.out, "--out"))
     try:
         summary = run_teach(opt)
     except TeachError:
-        import json
+        summary = json.loads((Path(opt.out) / "summary.json").read_text())
+    except BaseException as exc:
+        finish_failed(opt.out, exc)
+        raise
+    return report(summary, as_json), summary
 
-        summary = json.loads((Path(args.out) / "summary.json").read_text())
-    return report(summary, args.json)
+
+def run(args) -> int:
+    opt = options_from_args(args, check_output_dir(args.out, "--out"))
+    return execute(opt, args.json)[0]

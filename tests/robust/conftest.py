@@ -91,6 +91,8 @@ def files(tmp_path_factory) -> dict[str, str]:
     run = d / "run"
     run.mkdir()
     cv2.imwrite(str(run / "reference.png"), img)
+    (d / "nonempty").mkdir()
+    (d / "nonempty" / "notes.txt").write_text("the user's\n")
     # a folder nobody may create files in (root ignores permission bits: then sysfs)
     ro = d / "readonly"
     ro.mkdir()

@@ -118,6 +118,7 @@ CASES = [
     ("teach-out-is-file", "teach --out {file_txt}", 2, "--out"),
     ("teach-out-under-file", "teach --out {file_txt}/o", 2, "--out"),
     ("teach-out-readonly", "teach --out {ro}/o", 2, "--out"),
+    ("teach-out-not-empty", "teach --out {nonempty}", 2, "--out"),
     ("teach-out-holds-reference", "teach --reference {run}/reference.png --out {run}", 2, "--out"),
     ("teach-start-in-wall", "teach --out {tmp}/o --start 3.0,0,0", 2, "--start"),
     ("teach-start-off-map", "teach --out {tmp}/o --start -9,9,0", 2, "--start"),
@@ -134,6 +135,7 @@ CASES = [
     ("demo-out-empty", "demo --out ''", 2, "--out"),
     ("demo-out-is-file", "demo --out {file_txt}", 2, "--out"),
     ("demo-out-readonly", "demo --out {ro}/o", 2, "--out"),
+    ("demo-out-not-empty", "demo --out {nonempty}", 2, "--out"),
     # ------------------------------------------------------------------ replay
     ("replay-input-missing", "replay {missing} --reference {img_png} --camera {cam_yaml} --out {tmp}/o", 2, "no-such-file.csv"),
     ("replay-reference-truncated", "replay {frames} --reference {trunc_jpg} --camera {cam_yaml} --out {tmp}/o", 2, "--reference"),
@@ -147,6 +149,7 @@ CASES = [
     ("replay-out-is-input", "replay {frames} --reference {img_png} --camera {cam_yaml} --out {frames}", 2, "--out"),
     ("replay-out-inside-input", "replay {frames} --reference {img_png} --camera {cam_yaml} --out {frames}/sub", 2, "--out"),
     ("replay-out-holds-reference", "replay {frames} --reference {run}/reference.png --camera {cam_yaml} --out {run}", 2, "--out"),
+    ("replay-out-not-empty", "replay {frames} --reference {img_png} --camera {cam_yaml} --out {nonempty}", 2, "--out"),
     ("replay-out-is-file", "replay {frames} --reference {img_png} --camera {cam_yaml} --out {file_txt}", 2, "--out"),
     ("replay-out-readonly", "replay {frames} --reference {img_png} --camera {cam_yaml} --out {ro}/o", 2, "--out"),
     # ------------------------------------------------------------------ sweep
@@ -200,6 +203,7 @@ def test_bad_input(files, case, template, code, name, as_json):
     assert not Path(files["frames"], "sub").exists() and sorted(Path(files["run"]).iterdir()) == [
         Path(files["run"], "reference.png")
     ]
+    assert [p.name for p in Path(files["nonempty"]).iterdir()] == ["notes.txt"]
 
 
 def test_every_subcommand_has_cases():
