@@ -115,4 +115,4 @@ def test_log_rows_reach_the_file_at_once(tmp_path):
     assert log.closed
     with pytest.raises(ValueError, match="closed"):
         log.write({"step": 2})
-    assert os.path.getsize(tmp_path / "log.csv") == len(b"step,v,phase\r\n0,0.25,\"a,b\"\r\n1,nan,x\r\n")
+    assert os.path.getsize(tmp_path / "log.csv") == len(b'step,v,phase\r\n0,0.25,"a,b"\r\n1,nan,x\r\n')

@@ -13,9 +13,9 @@ from vservo.servo.app._signals import Interrupted, Interrupts, exit_code_of
 
 def _swallowing_call():
     """pyrender's ShaderProgram.set_uniform pattern: every Exception is dropped."""
-    try:
+    try:  # noqa: SIM105 - the pattern under test, written as pyrender writes it
         time.sleep(0.5)
-    except Exception:  # noqa: BLE001 - the pattern under test
+    except Exception:  # noqa: BLE001
         pass
 
 
