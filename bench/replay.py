@@ -53,8 +53,9 @@ def case_setup(scene, ref_rgb, features):
 
 def loop(frames, reference, cfg, camera, video_path=None, log_path=None):
     """The replay loop on decoded frames; returns (wall time [s], statuses)."""
-    from vservo.servo.app._replay import LOG_COLUMNS, Frame, _annotated, _row, replay_frames
+    from vservo.servo.app._replay import LOG_COLUMNS, _annotated, _row, replay_frames
     from vservo.servo.app._runfolder import CsvLog, VideoOut
+    from vservo.vision import Frame
 
     fr = [Frame(i, f"{i}", i * cfg.dt, img) for i, img in enumerate(frames)]
     logf = CsvLog(log_path, LOG_COLUMNS)

@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vservo.vision import make_T, tag_corner_ids, tag_object_points
+from vservo.vision import InputError, make_T, read_image, tag_corner_ids, tag_object_points
 
 from ._spec import Fields
 
@@ -324,10 +324,10 @@ def _load_image(f: Fields, key: str, base: Path) -> np.ndarray:
     candidates = [base / rel, Path(__file__).parent / "assets" / rel]
     for p in candidates:
         if p.is_file():
-            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-            if img is None:
-                f.fail(key, f"cannot read image {str(p)!r}")
-            return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+            try:
+                return read_image(p)  # the one image reader (EXIF orientation, 8-bit RGB)
+            except InputError as exc:
+                f.fail(key, f"cannot read image {str(p)!r} ({exc})")
     f.fail(key, f"image not found: {rel!r} (looked in {base} and the built-in assets)")
 
 

@@ -5,6 +5,20 @@ Imports nothing else of vservo: usable alone.
 
 from ._camera import CalibrationError, Camera, load_camera, save_camera
 from ._dots import DotSet, circle_centre, detect_dots, ellipse_conic
+from ._frames import (
+    BAG_SUFFIXES,
+    IMAGE_SUFFIXES,
+    BagSource,
+    FolderSource,
+    Frame,
+    FrameSource,
+    InputError,
+    VideoSource,
+    camera_from_camera_info,
+    decode_image_message,
+    open_source,
+    read_image,
+)
 from ._geometry import (
     SE3,
     Mat,
@@ -49,9 +63,27 @@ from ._pose import (
     tag_object_points,
 )
 from ._regions import Region, match_regions, normalized_area_features, segment_regions
+from ._registration import AMBIGUITY_RATIO, localize_points, pose_from_points, register_lines, register_points
 from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids
 
 __all__ = [
+    "BAG_SUFFIXES",
+    "IMAGE_SUFFIXES",
+    "BagSource",
+    "FolderSource",
+    "Frame",
+    "FrameSource",
+    "InputError",
+    "VideoSource",
+    "camera_from_camera_info",
+    "decode_image_message",
+    "open_source",
+    "read_image",
+    "AMBIGUITY_RATIO",
+    "localize_points",
+    "pose_from_points",
+    "register_lines",
+    "register_points",
     "SE3",
     "Mat",
     "Vec",

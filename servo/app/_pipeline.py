@@ -57,9 +57,10 @@ from vservo.vision import (
     measure_lines,
     measure_regions,
     measure_tags,
+    pose_from_points,
     predict_uv,
-    solve_pnp,
-    wrap_angle,
+    register_lines,
+    register_points,
 )
 
 __all__ = [
@@ -325,7 +326,7 @@ def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measure
             return measure_dots(image, camera, rm, predicted_uv_px=predict_uv(rm, previous), t=t)
         # (re-)acquisition: where is the dot pattern? fit a similarity to the detections
         dots = detect_dots(image)
-        pred = _pattern_prediction(rm.uv_px[rm.valid], dots.uv_px, gate_px=6.0)
+        pred = register_points(rm.uv_px[rm.valid], dots.uv_px, gate_px=6.0)
         if pred is None and (previous is None or previous.n_valid == 0):
             # no pattern and nothing tracked: associate nothing rather than guess
             pred = np.full((len(rm), 2), np.nan)
@@ -341,7 +342,7 @@ def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measure
     if kind == "lines":
         if previous is None or previous.n_valid < max(2, rm.n_valid // 2):
             # acquisition: where is the reference's line pattern? (scale + shift of the image)
-            pred = _line_pattern_prediction(rm, detect_lines(image, camera), 0.5 * (camera.fx + camera.fy))
+            pred = register_lines(rm, detect_lines(image, camera), 0.5 * (camera.fx + camera.fy))
             if pred is not None:
                 m = measure_lines(image, camera, pred, t=t, match_kwargs={"offset_scale_px": ACQUIRE_LINE_OFFSET_PX})
                 return replace(m, extra={**m.extra, "oriented": rm.extra.get("oriented", True)})
@@ -361,119 +362,6 @@ def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measure
     return measure_keypoints(image, camera, ref.matcher, t=t)
 
 
-def _line_pattern_prediction(ref: Measurement, lines, f_px: float, max_angle_deg: float = 8.0, tol_px: float = 4.0):
-    """Where the reference lines lie among the detected (oriented) lines.
-
-    Model: the image is scaled by s and shifted by (tx, ty) (normalized coordinates), which maps
-    a line (rho, theta) to (s rho + tx cos theta + ty sin theta, theta). Every triple of
-    reference lines with independent rows, paired with every triple of detections of similar
-    angle and the same edge polarity, gives (s, tx, ty); the one that brings the most reference
-    lines within ``tol_px`` of a detection wins. Returns a prediction Measurement (the
-    reference's rows with predicted rho) or None.
-    """
-    from itertools import combinations, product
-
-    ok = np.flatnonzero(ref.valid)
-    if len(ok) < 3 or len(lines) < 3:
-        return None
-    rr, rt = ref.values[ok, 0], ref.values[ok, 1]
-    dr, dt = np.asarray(lines.rho, float), np.asarray(lines.theta, float)
-    dang = np.abs(wrap_angle(dt[None, :] - rt[:, None]))  # (K, N)
-    compat = dang < math.radians(max_angle_deg)
-    cand = [np.flatnonzero(compat[j])[:5] for j in range(len(ok))]
-    rows = np.column_stack([rr, np.cos(rt), np.sin(rt)])
-    triples = []
-    for tri in combinations(range(len(ok)), 3):
-        if any(len(cand[j]) == 0 for j in tri):
-            continue
-        sv = np.linalg.svd(rows[list(tri)], compute_uv=False)
-        if sv[-1] > 1e-3 * sv[0]:
-            triples.append((sv[-1] / sv[0], tri))
-    triples = [tri for _, tri in sorted(triples, reverse=True)[:40]]
-    if not triples:
-        return None
-    A_list, b_list = [], []
-    for tri in triples:
-        for dets in product(*(cand[j] for j in tri)):
-            A_list.append(rows[list(tri)])
-            b_list.append(dr[list(dets)])
-    A, b = np.array(A_list), np.array(b_list)
-    try:
-        x = np.linalg.solve(A, b[..., None])[..., 0]  # (M, 3): s, tx, ty
-    except np.linalg.LinAlgError:
-        return None
-    good = (x[:, 0] > 0.3) & (x[:, 0] < 3.0)
-    if not good.any():
-        return None
-    x = x[good]
-    pred = x @ rows.T  # (M, K) predicted rho
-    d = np.abs(pred[:, :, None] - dr[None, None, :]) * f_px  # (M, K, N) [px]
-    d = np.where(compat[None], d, np.inf).min(axis=2)
-    hits = (d < tol_px).sum(axis=1)
-    resid = np.where(d < tol_px, d, 0.0).sum(axis=1)
-    best = int(np.lexsort((resid, -hits))[0])
-    if hits[best] < 3:
-        return None
-    vals = ref.values.copy()
-    vals[ok, 0] = pred[best]
-    return Measurement(
-        kind=ref.kind,
-        ids=ref.ids,
-        values=vals,
-        uv_px=ref.uv_px,
-        valid=ref.valid,
-        match=np.arange(len(ref)),
-        t=ref.t,
-        association=ref.association,
-        extra=dict(ref.extra),
-    )
-
-
-def _pattern_prediction(ref_uv: np.ndarray, det_uv: np.ndarray, gate_px: float, max_rotation: float = math.pi / 4):
-    """Where the reference point pattern lies among the detections: the similarity transform
-    (from every pair of reference points to every pair of detections) that brings the most
-    reference points within ``gate_px`` of a detection, refined as a least-squares affine map on
-    those inliers. Returns the predicted positions (K, 2), or None."""
-    K, N = len(ref_uv), len(det_uv)
-    if K < 2 or N < 2 or N > 40:
-        return None
-    a0, a1 = 0, int(np.argmax(np.linalg.norm(ref_uv - ref_uv[0], axis=1)))
-    ra, rb = ref_uv[a0], ref_uv[a1]
-    dr = complex(*(rb - ra))
-    if abs(dr) < 1e-9:
-        return None
-    best, best_n, best_err = None, 0, np.inf
-    refc = ref_uv[:, 0] + 1j * ref_uv[:, 1]
-    detc = det_uv[:, 0] + 1j * det_uv[:, 1]
-    for i in range(N):
-        for j in range(N):
-            if i == j:
-                continue
-            z = (detc[j] - detc[i]) / dr  # rotation + scale
-            # symmetric patterns (a square of dots) are ambiguous under rotation: a wheeled
-            # robot's camera does not roll, so only small image rotations are considered
-            if not 0.25 < abs(z) < 4.0 or abs(np.angle(z)) > max_rotation:
-                continue
-            proj = detc[i] + z * (refc - complex(*ra))
-            d = np.abs(proj[:, None] - detc[None, :]).min(axis=1)
-            inl = d < gate_px * max(1.0, abs(z))
-            n, err = int(inl.sum()), float(d[inl].sum())
-            if n > best_n or (n == best_n and err < best_err):
-                best, best_n, best_err = proj, n, err
-    if best is None or best_n < min(K, 3):
-        return None
-    pred = np.column_stack([best.real, best.imag])
-    # refine with an affine fit on the inliers (captures mild perspective)
-    d = np.linalg.norm(pred[:, None, :] - det_uv[None, :, :], axis=2)
-    nn = d.argmin(axis=1)
-    inl = d[np.arange(K), nn] < gate_px * 2
-    if inl.sum() >= 3:
-        A = np.column_stack([ref_uv[inl], np.ones(inl.sum())])
-        M, *_ = np.linalg.lstsq(A, det_uv[nn[inl]], rcond=None)
-        pred = np.column_stack([ref_uv, np.ones(K)]) @ M
-    return pred
-
-
 def _border_weights(uv: np.ndarray, camera: Camera, border_px: float) -> np.ndarray:
     if border_px <= 0:
         return np.ones(len(uv))
@@ -484,24 +372,15 @@ def _border_weights(uv: np.ndarray, camera: Camera, border_px: float) -> np.ndar
 
 
 def _pnp(model: FeatureModel, meas: Measurement, camera: Camera, previous_cTt=None):
-    """cTt from the valid points with known 3D geometry (None if fewer than 4)."""
+    """cTt from the valid points with known 3D geometry (None if fewer than 4); the planar
+    ambiguity is resolved by :func:`vservo.vision.pose_from_points` against the previous pose."""
     if model.points_t is None:
         return None
     ok = meas.valid & np.isfinite(model.points_t).all(axis=1)
     if ok.sum() < 4:
         return None
-    P = model.points_t[ok]
-    planar = bool(np.all(np.abs(P[:, 2]) < 1e-6))
-    try:
-        res = solve_pnp(P, meas.uv_px[ok], camera, "ippe" if planar else "sqpnp")
-    except (ValueError, RuntimeError, cv2.error):
-        return None
-    sols = res.solutions
-    if len(sols) > 1 and previous_cTt is not None and res.ambiguity > 0.5:
-        # ambiguous planar pose: keep the solution closest to the previous one
-        sols = sorted(sols, key=lambda s: np.linalg.norm(s.cTt[:3, 2] - previous_cTt[:3, 2]))
-    cTt = sols[0].cTt
-    return cTt if cTt[2, 3] > 0 else None
+    sol = pose_from_points(model.points_t[ok], meas.uv_px[ok], camera, previous_cTt)
+    return None if sol is None else sol.cTt
 
 
 def _points_fs(xy, Z, valid, weights):

@@ -38,7 +38,8 @@ from vservo.vision import (
     detect_dots,
     detect_tags,
     inv_T,
-    solve_pnp,
+    localize_points,
+    pose_from_points,
     wrap_angle,
 )
 
@@ -159,7 +160,7 @@ def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | N
             return _pnp_world(np.array(P_w), np.array(uv), camera, "tags", wTc_pred)
     for t in scene.targets:
         if isinstance(t, Dots) and len(t.points) >= 4:
-            res = _dots_pose(image, camera, t)
+            res = _dots_pose(image, camera, t, wTc_pred)
             if res is not None:
                 return res
     for t in scene.targets:
@@ -175,6 +176,7 @@ def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | N
 
 
 def _pnp_world(P_w, uv, camera, how, wTc_pred=None):
+    """``(wTc, how, reproj_px)`` from world points and their pixels (``(None, "none", nan)`` if none)."""
     # express in a frame where the points are planar if they are (IPPE is exact for planes)
     c = P_w.mean(axis=0)
     _, _, Vt = np.linalg.svd(P_w - c)
@@ -182,44 +184,28 @@ def _pnp_world(P_w, uv, camera, how, wTc_pred=None):
     wTf[:3, :3] = Vt.T if np.linalg.det(Vt.T) > 0 else Vt.T @ np.diag([1, 1, -1])
     wTf[:3, 3] = c
     P_f = (P_w - c) @ wTf[:3, :3]
-    planar = np.abs(P_f[:, 2]).max() < 1e-6
-    if planar:
+    if np.abs(P_f[:, 2]).max() < 1e-6:
         P_f[:, 2] = 0.0
-    try:
-        res = solve_pnp(P_f, uv, camera, "ippe" if planar else "sqpnp")
-    except (ValueError, cv2.error):
+    prior = None if wTc_pred is None else inv_T(wTc_pred) @ wTf
+    sol = pose_from_points(P_f, uv, camera, prior)
+    if sol is None:
         return None, "none", math.nan
-    sols = [sol for sol in res.solutions if sol.cTt[2, 3] > 0]
-    if not sols:
-        return None, "none", math.nan
-    best = sols[0]
-    if wTc_pred is not None and len(sols) > 1 and sols[1].reproj_px < 2.0 * max(sols[0].reproj_px, 0.05):
-
-        def dist(sol):
-            wTc = wTf @ inv_T(sol.cTt)
-            return np.linalg.norm(wTc[:3, 3] - wTc_pred[:3, 3]) + 0.5 * np.linalg.norm(wTc[:3, 2] - wTc_pred[:3, 2])
-
-        best = min(sols[:2], key=dist)
-    return wTf @ inv_T(best.cTt), how, best.reproj_px
+    return wTf @ inv_T(sol.cTt), how, sol.reproj_px
 
 
-def _dots_pose(image, camera, target: Dots):
-    from itertools import permutations
-
+def _dots_pose(image, camera, target: Dots, wTc_pred=None):
+    """Pose from a dot target's blobs: :func:`vservo.vision.localize_points` (no permutation search)."""
     dots = detect_dots(image)
     if len(dots) < 4:
         return None
     P_w = np.array([p for _, p in target.points])
-    n = len(P_w)
-    if n > 6 or len(dots) > 12:
+    tTw = inv_T(target.wTt)
+    P_t = P_w @ tTw[:3, :3].T + tTw[:3, 3]
+    prior = None if wTc_pred is None else inv_T(wTc_pred) @ target.wTt
+    sol, _ = localize_points(P_t, dots.uv_px, camera, prior)
+    if sol is None:
         return None
-    best = None
-    for combo in permutations(range(len(dots)), n):
-        uv = dots.uv_px[list(combo)]
-        wTc, how, err = _pnp_world(P_w, uv, camera, "dots")
-        if wTc is not None and (best is None or err < best[2]):
-            best = (wTc, how, err)
-    return best if best is not None and best[2] < 1.0 else None
+    return target.wTt @ inv_T(sol.cTt), "dots", sol.reproj_px
 
 
 # --------------------------------------------------------------------------- reference from scene

@@ -8,6 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from vservo.vision import InputError, read_image
+
 from ._cliutil import UserError, add_json_flag, emit_json
 
 HELP = "extract image features (dots, tags, lines, regions, keypoints), optionally matched to a reference image"
@@ -37,16 +39,10 @@ def _read_image(path: str, name: str) -> np.ndarray:
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{name} {path}: file not found")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if img is None or img.size == 0:
-        raise UserError(f"{name} {path}: not a readable image")
-    if img.dtype != np.uint8:
-        raise UserError(f"{name} {path}: expected an 8-bit image, got {img.dtype}")
-    if img.ndim == 3 and img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    elif img.ndim == 3 and img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
-    return img
+    try:
+        return read_image(p)  # the one image reader: the pixels every command sees
+    except InputError as exc:
+        raise UserError(f"{name} {path}: not a readable image ({str(exc).removeprefix(str(p) + ': ')})") from None
 
 
 def _parse_color(text):

@@ -34,7 +34,6 @@ def add_arguments(p) -> None:
 
 
 def options_from_args(args, out: Path):
-    import cv2
 
     from vservo.scenes import load_scene
 
@@ -46,10 +45,12 @@ def options_from_args(args, out: Path):
         scene.check_pose(start, "--start")
     ref = None
     if args.reference:
-        img = cv2.imread(str(args.reference), cv2.IMREAD_COLOR)
-        if img is None:
-            raise UserError(f"--reference: cannot read an image from {args.reference!r}")
-        ref = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        from vservo.vision import InputError, read_image
+
+        try:
+            ref = read_image(args.reference, "--reference")  # the one image reader
+        except InputError as exc:
+            raise UserError(str(exc)) from None
     for name, val, lo in (("--dt", args.dt, 1e-3), ("--standoff", args.standoff, 0.0)):
         if not val >= lo:
             raise UserError(f"{name}: expected a number >= {lo}, got {val}")

@@ -217,7 +217,7 @@ def test_bag_without_camera_info_needs_camera_and_bag_without_images_is_exit_2(t
 def test_decode_image_message_encodings_and_padding():
     from rosbags.typesys import Stores, get_typestore
 
-    from vservo.servo.app._replay import decode_image_message
+    from vservo.vision import decode_image_message
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
     Image = ts.types["sensor_msgs/msg/Image"]
@@ -260,7 +260,7 @@ def test_decode_image_message_encodings_and_padding():
 def test_camera_from_camera_info_ros1_and_ros2_fields():
     from rosbags.typesys import Stores, get_typestore
 
-    from vservo.servo.app._replay import camera_from_camera_info
+    from vservo.vision import camera_from_camera_info
 
     cam = _camera()
     for store, ros1 in ((Stores.ROS1_NOETIC, True), (Stores.ROS2_HUMBLE, False)):

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vservo.servo.app._replay import FolderSource, InputError, VideoSource, open_source
+from vservo.vision import FolderSource, InputError, VideoSource, open_source
 
 
 def _color_image(h=48, w=64):
