@@ -39,12 +39,13 @@ import cv2
 import numpy as np
 
 from vservo.control import CameraMount, DiffDrive
-from vservo.vision import SE3, Camera, as_pose, inv_T, line_from_points, make_T, thetau, thetau_to_R
+from vservo.vision import SE3, Camera, Measurement, as_pose, inv_T, line_from_points, make_T, thetau, thetau_to_R
 
 from ._errors import ServoError, SingularInteraction
-from ._features import FeatureSet, Hybrid25DFeature, LineFeature, MomentFeature, PoseFeature
+from ._features import FeatureSet, Hybrid25DFeature, MomentFeature, PoseFeature
 from ._laws import IBVS, PBVS, AdaptiveGain, Hybrid25D
 from ._robots import FreeCamera, camera_jacobian
+from .kinds import DOTS, LINES, Depth
 
 __all__ = ["SimConfig", "SimResult", "load_sim_config", "simulate", "FEATURE_KINDS"]
 
@@ -399,11 +400,12 @@ class _Measurer:
         kind = cfg.features
         const = None if cfg.depth == "true" else float(cfg.depth)
         if kind == "points":
+            # THE Measurement -> FeatureSet builder of the pipeline's point kinds
             Z = Ztrue if const is None else np.full(len(xy), const)
             w = None
             if cfg.units == "pixels":
                 w = [np.array([self.assumed.fx, self.assumed.fy])] * len(xy)
-            return FeatureSet.from_points(xy, Z, weights=w)
+            return DOTS.features(_measurement("points", xy, uv), Depth(Z=Z), weights=w)
         # target plane n.P = d in the camera frame
         if const is None:
             n_c = cTw_true[:3, :3] @ self.normal_w
@@ -411,13 +413,10 @@ class _Measurer:
         else:
             n_c, d = np.array([0.0, 0.0, 1.0]), const
         if kind == "lines":
-            feats = []
             rho, theta = line_from_points(xy, np.roll(xy, -1, axis=0))  # the polygon's edges, in order
-            for i in range(len(xy)):
-                feats.append(
-                    LineFeature(float(rho[i]), float(theta[i]), float(n_c[0]), float(n_c[1]), float(n_c[2]), -d)
-                )
-            return FeatureSet(tuple(feats))
+            planes = np.tile(np.append(n_c, -d), (len(xy), 1))
+            meas = _measurement("lines", np.column_stack([rho, theta]), uv)
+            return LINES.features(meas, Depth(planes=planes))
         if kind == "moments":
             ABC = n_c / d
             a_star, Z_star = (1.0, 1.0) if goal is None else goal
@@ -436,6 +435,19 @@ class _Measurer:
             y += self.rng.normal(0.0, cfg.noise_px / self.assumed.fy)
         Zest = Pc[2] if const is None else const
         return FeatureSet((Hybrid25DFeature.from_homography(x, y, cdTt[:3, :3] @ cTt[:3, :3].T, Pc[2] / Pcd[2], Zest),))
+
+
+def _measurement(kind: str, values, uv) -> Measurement:
+    """The ideal measurement of every feature (all valid), as a detector would report it."""
+    K = len(values)
+    return Measurement(
+        kind=kind,
+        ids=tuple(f"f{i}" for i in range(K)),
+        values=values,
+        uv_px=uv,
+        valid=np.ones(K, bool),
+        match=np.arange(K),
+    )
 
 
 def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:

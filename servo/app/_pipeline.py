@@ -1,10 +1,12 @@
-r"""The per-frame servo step shared by ``teach`` and ``replay``: image in, command out.
+r"""The per-frame servo step shared by ``teach``, ``replay`` (and ``live``): image in, command out.
 
 One function, :func:`servo_step`, turns a camera image into a measurement, the feature error,
 the interaction-matrix margin and the wheel command, with all state passed in and returned
 (:class:`StepState`). It uses the image, the reference and the configuration only — never the
 renderer or the simulated robot — so that replaying a teach run's frames with its
-``config.toml`` reproduces its commands exactly.
+``config.toml`` reproduces its commands exactly. What is specific to a feature kind (how to
+measure, how to build the features, its defaults) is the kind's object (``vservo.servo.kinds``);
+what is specific to a scheme (IBVS, PBVS, 2½D) is the scheme's.
 
 Field-of-view policy (stated, and logged per step as ``status``):
 
@@ -16,6 +18,14 @@ Field-of-view policy (stated, and logged per step as ``status``):
 - ``partial`` (some lost, at least ``min_features`` seen): servo on what is seen, slowed by the
   fraction seen; ``lost`` (fewer): hold still for up to ``hold_steps`` steps waiting to
   re-acquire, then ``stop`` — the robot never drives blind.
+
+Stop rules (:attr:`StepResult.stop_rule`, see the README's table): ``feature_threshold`` — the
+RMS feature error below ``stop_px`` for ``settle_steps`` steps in a row with every feature seen
+(IBVS, 2½D); ``pose_threshold`` — PBVS: the estimated robot position error below
+``stop_pose_m`` and heading error below ``stop_pose_rad`` for ``settle_steps`` steps (pixels
+below ``stop_px`` as a sanity bound); ``settled`` — IBVS/2½D only: the command has died out
+(``|v| < still_v``, ``|omega| < still_omega``) with the error below ``settle_px``, for
+``settle_steps`` steps (a 2-DOF robot cannot remove every image error: a local minimum).
 """
 
 from __future__ import annotations
@@ -28,44 +38,23 @@ import cv2
 import numpy as np
 
 from vservo.control import CameraMount, DiffDrive
-from vservo.servo import (
-    IBVS,
-    PBVS,
-    AdaptiveGain,
-    FeatureSet,
-    Hybrid25D,
-    Hybrid25DFeature,
-    MomentFeature,
-    PoseFeature,
-    PosturePBVS,
-    ServoError,
-    camera_jacobian,
-    plane_inverse_depth,
-    robot_pose_error,
+from vservo.servo import L_CHOICES, AdaptiveGain, ServoError, camera_jacobian
+from vservo.servo.kinds import (
+    KINDS,
+    SCHEMES,
+    FeatureModel,
+    Reference,
+    border_weights,
+    get_kind,
+    get_scheme,
+    plane_depths,
+    pnp_pose,
+    point_depths,
 )
-from vservo.servo._features import _region_moment_interaction
-from vservo.vision import (
-    Camera,
-    KeypointMatcher,
-    Measurement,
-    detect_dots,
-    detect_lines,
-    inv_T,
-    keypoint_reference,
-    measure_dots,
-    measure_keypoints,
-    measure_lines,
-    measure_regions,
-    measure_tags,
-    pose_from_points,
-    predict_uv,
-    register_lines,
-    register_points,
-)
+from vservo.vision import Camera, Measurement, predict_uv
 
 __all__ = [
-    "FEATURE_KINDS",
-    "SCHEMES",
+    "STOP_RULES",
     "FeatureModel",
     "Reference",
     "ServoConfig",
@@ -75,14 +64,8 @@ __all__ = [
     "servo_step",
 ]
 
-FEATURE_KINDS = ("dots", "tags", "lines", "regions", "keypoints")
-SCHEMES = ("ibvs", "pbvs", "hybrid")
-#: which schemes work with which features (PBVS and hybrid need 4+ coplanar points)
-SUPPORTED = {
-    "ibvs": FEATURE_KINDS,
-    "pbvs": ("dots", "tags", "keypoints"),
-    "hybrid": ("dots", "tags", "keypoints"),
-}
+#: what can end a run (``stop_rule`` in summary.json and the log; shared/CLI.md)
+STOP_RULES = ("feature_threshold", "settled", "pose_threshold", "timeout", "lost", "interrupted")
 
 
 def _default_robot() -> DiffDrive:
@@ -95,24 +78,26 @@ def _default_robot() -> DiffDrive:
 class ServoConfig:
     """Everything the servo step needs besides the images (written to ``config.toml``).
 
-    Gains: ``gain`` is λ [1/s] or ``(l0, linf, slope)`` for the adaptive gain. ``stop_px`` is
-    the convergence threshold on the RMS feature error [px], held for ``settle_steps`` steps.
+    Gains: ``gain`` is λ [1/s] or ``(l0, linf, slope)`` for the adaptive gain. ``stop_px``,
+    ``min_features``, ``border_px`` and ``L_from`` default (None) to the feature kind's values
+    (``vservo.servo.kinds``; PBVS bounds ``stop_px`` by 1 px: it stops on its pose test). A
+    combination the kind or scheme does not support is refused here, never overridden.
     """
 
     scheme: str = "ibvs"
     features: str = "dots"
     gain: float | tuple = (2.0, 0.6, 30.0)
-    L_from: str = "mean"
+    L_from: str | None = None
     dt: float = 0.05
-    stop_px: float = 0.3
+    stop_px: float | None = None
     settle_steps: int = 3
     settle_px: float = 1.0  # ... or below this while the command has died out:
     still_v: float = 5e-4  # |v| [m/s] and
     still_omega: float = 2e-3  # |omega| [rad/s] below these
     max_steps: int = 600
-    min_features: int = 3
+    min_features: int | None = None
     hold_steps: int = 10
-    border_px: float = 15.0
+    border_px: float | None = None
     posture_gains: tuple = (0.6, 1.5, 1.0)  # PosturePBVS gamma, k, h
     pbvs_near_m: float = 0.08  # PBVS: posture law beyond this distance to the goal, (t, theta u) law within
     stop_pose_m: float = 0.002  # PBVS stop: estimated position error [m] ...
@@ -121,36 +106,52 @@ class ServoConfig:
     ransac_seed: int = 0  # OpenCV RNG seed, set before every step
 
     def __post_init__(self) -> None:
-        if self.scheme not in SCHEMES:
-            raise ValueError(f"scheme: expected one of {', '.join(SCHEMES)}, got {self.scheme!r}")
-        if self.features not in FEATURE_KINDS:
-            raise ValueError(f"features: expected one of {', '.join(FEATURE_KINDS)}, got {self.features!r}")
-        if self.features not in SUPPORTED[self.scheme]:
+        scheme = get_scheme(self.scheme)
+        kind = get_kind(self.features)
+        d = kind.defaults
+        if self.scheme not in d.schemes:
             raise ValueError(
-                f"features: scheme {self.scheme!r} works with {', '.join(SUPPORTED[self.scheme])}, got {self.features!r}"
+                f"features: scheme {self.scheme!r} works with "
+                f"{', '.join(k for k, v in KINDS.items() if self.scheme in v.defaults.schemes)}, got {self.features!r}"
+            )
+        stop = d.stop_px if scheme.stop_px_bound is None else scheme.stop_px_bound
+        for name, default in (
+            ("L_from", d.L_from),
+            ("stop_px", stop),
+            ("min_features", d.min_features),
+            ("border_px", d.border_px),
+        ):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, default)
+        if self.L_from not in L_CHOICES:
+            raise ValueError(f"L_from: expected one of {', '.join(L_CHOICES)}, got {self.L_from!r}")
+        if self.L_from not in d.L_choices:
+            raise ValueError(
+                f"L_from: features {self.features!r} support {', '.join(d.L_choices)} only "
+                f"(their interaction matrix needs the desired planes), got {self.L_from!r}"
             )
         if not self.dt > 0:
             raise ValueError(f"dt: expected > 0 s, got {self.dt!r}")
+        if not (self.stop_px is not None and self.stop_px > 0):
+            raise ValueError(f"stop_px: expected > 0 px, got {self.stop_px!r}")
+        if not isinstance(self.robot, DiffDrive):
+            raise ValueError(f"robot: expected a vservo.control.DiffDrive, got {type(self.robot).__name__}")
 
     @classmethod
     def defaults_for(cls, scheme: str = "ibvs", features: str = "dots", **kw) -> ServoConfig:
-        """The configuration for a scheme and feature kind, with the defaults that kind needs
-        (lines and regions: L* with the desired planes; keypoints: no border weighting, a looser
-        stop (ORB keypoints are ~0.8 px noisy); PBVS: pixels only as a sanity bound). ``kw``
+        """The configuration for a scheme and feature kind with that kind's defaults; ``kw``
         override any field."""
-        over: dict = {}
-        if features in ("lines", "regions"):
-            over.update(L_from="desired", min_features=2 if features == "lines" else 1)
-        elif features == "keypoints":
-            over.update(border_px=0.0, stop_px=0.8, min_features=8)
-        if scheme == "pbvs":
-            over.update(stop_px=1.0)
-        return cls(scheme=scheme, features=features, **{**over, **kw})
+        return cls(scheme=scheme, features=features, **kw)
 
     @property
     def rTc(self) -> np.ndarray:
         """The camera mount ``rTc`` (4, 4) of the robot."""
         return self.robot.mount.rTc
+
+    @property
+    def law_gain(self):
+        """λ for the laws: a number, or the :class:`AdaptiveGain` of ``(l0, linf, slope)``."""
+        return AdaptiveGain(*self.gain) if isinstance(self.gain, (tuple, list)) else self.gain
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -181,11 +182,10 @@ class ServoConfig:
         try:
             if "robot" in d:
                 rb = dict(d["robot"])
-                extra = sorted(
-                    set(rb) - {"wheel_radius", "wheel_base", "wheel_speed_max", "v_max", "omega_max", "mount"}
-                )
-                if extra:
-                    raise ValueError(f"[servo.robot].{extra[0]}: unknown key")
+                keys = {"wheel_radius", "wheel_base", "wheel_speed_max", "v_max", "omega_max", "mount"}
+                bad = sorted(set(rb) - keys)
+                if bad:
+                    raise ValueError(f"[servo.robot].{bad[0]}: unknown key")
                 d["robot"] = DiffDrive(
                     r=float(rb.get("wheel_radius", 0.05)),
                     b=float(rb.get("wheel_base", 0.3)),
@@ -197,65 +197,6 @@ class ServoConfig:
             return cls(**d)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{source}: [servo]: {exc}") from None
-
-
-@dataclass(frozen=True, eq=False)
-class FeatureModel:
-    """Known geometry of the reference features (optional; written to ``config.toml``).
-
-    ``points_t`` (K, 3): 3D position of each point feature in a common planar target frame
-    (z_t = 0), NaN rows where unknown — enables PnP (pose, depths) each frame. ``planes_cd``
-    (K, 4): plane (A, B, C, D) through each line or region in the desired camera frame.
-    ``Z_star`` (K,): depth of each point at the desired pose [m]. ``cdTt``: target pose in the
-    desired camera frame.
-    """
-
-    ids: tuple = ()
-    points_t: np.ndarray | None = None
-    planes_cd: np.ndarray | None = None
-    Z_star: np.ndarray | None = None
-    cdTt: np.ndarray | None = None
-    Z_default: float = 1.0
-
-    def to_dict(self) -> dict:
-        d = {"ids": list(self.ids), "Z_default": self.Z_default}
-        for k in ("points_t", "planes_cd", "Z_star", "cdTt"):
-            v = getattr(self, k)
-            if v is not None:
-                d[k] = np.nan_to_num(np.asarray(v, float), nan=1e300).tolist()
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> FeatureModel:
-        def arr(k):
-            if k not in d:
-                return None
-            a = np.asarray(d[k], float)
-            a[a > 1e299] = np.nan
-            return a
-
-        return cls(
-            tuple(d.get("ids", ())),
-            arr("points_t"),
-            arr("planes_cd"),
-            arr("Z_star"),
-            arr("cdTt"),
-            float(d.get("Z_default", 1.0)),
-        )
-
-
-@dataclass(frozen=True)
-class Reference:
-    """The desired features: the reference image's measurement and the model behind it."""
-
-    measurement: Measurement
-    model: FeatureModel
-    camera: Camera
-    matcher: KeypointMatcher | None = None
-
-    @property
-    def ids(self) -> tuple:
-        return self.measurement.ids
 
 
 @dataclass(frozen=True, eq=False)
@@ -272,11 +213,16 @@ class StepState:
 
 @dataclass(frozen=True, eq=False)
 class StepResult:
-    """The outcome of one frame."""
+    """The outcome of one frame.
+
+    ``status``: ``ok`` / ``partial`` (all / some features matched), ``lost`` (too few: holding
+    still), ``stop`` (lost for longer than the hold policy). ``converged`` is True on the step
+    that meets a stop rule; ``stop_rule`` names it (``""`` otherwise).
+    """
 
     k: int
     t: float
-    status: str  # "ok", "partial", "lost", "stop"
+    status: str
     measurement: Measurement
     predicted_uv_px: np.ndarray
     v: float
@@ -290,132 +236,8 @@ class StepResult:
     cTt: np.ndarray | None = None
     mode: str = ""
     saturation: float = 1.0
-
-
-# --------------------------------------------------------------------------- helpers
-_NEVER = 1e-300  # the laws' own stop test is unused: convergence is decided on pixels (and pose)
-MIN_KEYPOINTS_OK = 30
-DOT_AREA_RATIO = 1.8  # reference dots without a model: areas within this factor of the median
-NEAR_IDENTITY_H = 2e-3  # |H - I| below which the current and reference views are taken as equal
-ACQUIRE_LINE_OFFSET_PX = 4.0  # sigma of the line offset cost around the predicted pattern [px]
-TRACK_LINE_OFFSET_PX, TRACK_LINE_ANGLE_DEG = 3.0, 2.0  # ... and from frame to frame
-ACQUIRE_REGION_GATE_PX = 250.0
-
-
-def _as_prediction(ref: Measurement, previous: Measurement) -> Measurement:
-    """The reference's rows with the previous frame's values where they were seen."""
-    vals = np.where(previous.valid[:, None], previous.values, ref.values)
-    uv = np.where(previous.valid[:, None], previous.uv_px, ref.uv_px)
-    return Measurement(
-        kind=ref.kind,
-        ids=ref.ids,
-        values=vals,
-        uv_px=uv,
-        valid=ref.valid,
-        match=np.arange(len(ref)),
-        t=ref.t,
-        association=ref.association,
-        extra=dict(ref.extra),
-    )
-
-
-def _measure(kind: str, image, camera: Camera, ref: Reference, previous: Measurement | None, t: float):
-    rm = ref.measurement
-    if kind == "dots":
-        if previous is not None and previous.n_valid == len(rm):
-            return measure_dots(image, camera, rm, predicted_uv_px=predict_uv(rm, previous), t=t)
-        # (re-)acquisition: where is the dot pattern? fit a similarity to the detections
-        dots = detect_dots(image)
-        pred = register_points(rm.uv_px[rm.valid], dots.uv_px, gate_px=6.0)
-        if pred is None and (previous is None or previous.n_valid == 0):
-            # no pattern and nothing tracked: associate nothing rather than guess
-            pred = np.full((len(rm), 2), np.nan)
-        elif pred is None:
-            pred = predict_uv(rm, previous)
-        else:
-            full = np.full((len(rm), 2), np.nan)
-            full[rm.valid] = pred
-            pred = full
-        return measure_dots(image, camera, rm, predicted_uv_px=pred, t=t)
-    if kind == "tags":
-        return measure_tags(image, camera, rm, t=t)
-    if kind == "lines":
-        if previous is None or previous.n_valid < max(2, rm.n_valid // 2):
-            # acquisition: where is the reference's line pattern? (scale + shift of the image)
-            pred = register_lines(rm, detect_lines(image, camera), 0.5 * (camera.fx + camera.fy))
-            if pred is not None:
-                m = measure_lines(image, camera, pred, t=t, match_kwargs={"offset_scale_px": ACQUIRE_LINE_OFFSET_PX})
-                return replace(m, extra={**m.extra, "oriented": rm.extra.get("oriented", True)})
-            return measure_lines(image, camera, rm, t=t, match_kwargs={"offset_scale_px": ACQUIRE_LINE_OFFSET_PX})
-        # tracking: the previous frame's lines are the prediction, the ids stay the reference's
-        m = measure_lines(
-            image,
-            camera,
-            _as_prediction(rm, previous),
-            t=t,
-            match_kwargs={"offset_scale_px": TRACK_LINE_OFFSET_PX, "angle_scale_deg": TRACK_LINE_ANGLE_DEG},
-        )
-        return replace(m, extra={**m.extra, "oriented": rm.extra.get("oriented", True)})
-    if kind == "regions":
-        gate = 80.0 if previous is not None and previous.n_valid == rm.n_valid else ACQUIRE_REGION_GATE_PX
-        return measure_regions(image, camera, rm, predicted_uv_px=predict_uv(rm, previous), max_dist_px=gate, t=t)
-    return measure_keypoints(image, camera, ref.matcher, t=t)
-
-
-def _border_weights(uv: np.ndarray, camera: Camera, border_px: float) -> np.ndarray:
-    if border_px <= 0:
-        return np.ones(len(uv))
-    d = np.minimum.reduce(
-        [uv[:, 0] + 0.5, camera.width - 0.5 - uv[:, 0], uv[:, 1] + 0.5, camera.height - 0.5 - uv[:, 1]]
-    )
-    return np.clip(np.nan_to_num(d, nan=0.0) / border_px, 0.0, 1.0)
-
-
-def _pnp(model: FeatureModel, meas: Measurement, camera: Camera, previous_cTt=None):
-    """cTt from the valid points with known 3D geometry (None if fewer than 4); the planar
-    ambiguity is resolved by :func:`vservo.vision.pose_from_points` against the previous pose."""
-    if model.points_t is None:
-        return None
-    ok = meas.valid & np.isfinite(model.points_t).all(axis=1)
-    if ok.sum() < 4:
-        return None
-    sol = pose_from_points(model.points_t[ok], meas.uv_px[ok], camera, previous_cTt)
-    return None if sol is None else sol.cTt
-
-
-def _points_fs(xy, Z, valid, weights):
-    return FeatureSet.from_points(
-        np.nan_to_num(xy), Z, valid=tuple(bool(v) for v in valid), weights=tuple(float(w) for w in weights)
-    )
-
-
-def _depths(model: FeatureModel, cTt, K: int) -> np.ndarray:
-    if cTt is not None and model.points_t is not None:
-        P = np.nan_to_num(model.points_t) @ cTt[:3, :3].T + cTt[:3, 3]
-        Z = P[:, 2]
-        if model.Z_star is not None:
-            Z = np.where(np.isfinite(model.points_t).all(axis=1), Z, model.Z_star)
-        return np.where(Z > 1e-3, Z, model.Z_default)
-    if model.Z_star is not None:
-        return np.where(np.isfinite(model.Z_star), model.Z_star, model.Z_default)
-    return np.full(K, model.Z_default)
-
-
-def _region_fs(meas: Measurement, camera: Camera, planes, valid, a_star, Z_star, components):
-    feats = []
-    regions = meas.extra.get("regions")
-    for k in range(len(meas)):
-        reg = regions[k] if regions is not None else None
-        A, B, C = plane_inverse_depth(planes[k])
-        if reg is None or not valid[k]:
-            m = np.zeros((4, 4))
-            m[0, 0] = 1.0
-        else:
-            m = np.asarray(reg.m, float)
-        feats.append(
-            MomentFeature(m, _region_moment_interaction(m, A, B, C), components, float(a_star[k]), float(Z_star[k]))
-        )
-    return FeatureSet(tuple(feats), tuple(bool(v) for v in valid))
+    stop_rule: str = ""
+    pose_error: tuple | None = None  # PBVS: estimated robot pose error (x, y, phi) [m, m, rad]
 
 
 # --------------------------------------------------------------------------- reference
@@ -434,31 +256,13 @@ def build_reference(
     mapping id -> plane in the desired camera frame, or one plane (4,) for all. Raises
     ``ValueError`` naming what was not found when the reference shows too little.
     """
-    kind = cfg.features
-    matcher = None
-    if kind == "dots":
-        meas = measure_dots(image, camera)
-        if model is None and len(meas) > 1:
-            # a dot target's dots look alike: drop blobs of another size (tag cells, disks)
-            area = np.asarray(meas.extra["area_px"], float)
-            med = np.median(area)
-            keep = np.flatnonzero((area > med / DOT_AREA_RATIO) & (area < med * DOT_AREA_RATIO))
-            meas = meas.subset(keep)
-    elif kind == "tags":
-        meas = measure_tags(image, camera)
-    elif kind == "lines":
-        meas = measure_lines(image, camera)
-    elif kind == "regions":
-        meas = measure_regions(image, camera)
-    else:
-        matcher = KeypointMatcher(image, n_features=600)
-        meas = keypoint_reference(camera, matcher)
-    need = max(min_features or cfg.min_features, 1)
-    if kind == "keypoints":
-        need = max(need, 20)
+    kind = get_kind(cfg.features)
+    meas, matcher = kind.reference(image, camera, with_model=model is not None)
+    assert cfg.min_features is not None
+    need = max(min_features or max(cfg.min_features, kind.defaults.reference_min), 1)
     if meas.n_valid < need:
         raise ValueError(
-            f"reference image: found {meas.n_valid} {kind} (need at least {need}); does it show the target?"
+            f"reference image: found {meas.n_valid} {kind.name} (need at least {need}); does it show the target?"
         )
     K = len(meas)
     if model is None:
@@ -473,40 +277,28 @@ def build_reference(
                 pl = np.array([planes_cd.get(i, (np.nan,) * 4) for i in meas.ids], float)
             else:
                 pl = np.tile(np.asarray(planes_cd, float).reshape(1, 4), (K, 1))
-        model = FeatureModel(meas.ids, points_t, pl)
-        cdTt = _pnp(model, meas, camera)
-        Z_star = _depths(model, cdTt, K) if cdTt is not None else None
-        if Z_star is None and pl is not None and kind in ("dots", "tags", "keypoints"):
-            Z_star = _plane_depths(meas, pl)
+        model = FeatureModel(ids=meas.ids, points_t=points_t, planes_cd=pl)
+        cdTt = pnp_pose(model, meas, camera)
+        Z_star = point_depths(model, cdTt, K) if cdTt is not None else None
+        if Z_star is None and pl is not None and kind.has_points:
+            Z_star = plane_depths(meas, pl)
         model = replace(model, cdTt=cdTt, Z_star=Z_star)
     elif model.ids and tuple(model.ids) != meas.ids:
         pos = {fid: i for i, fid in enumerate(meas.ids)}
         missing = [fid for fid in model.ids if fid not in pos or not meas.valid[pos[fid]]]
         if missing:
             raise ValueError(
-                f"reference image: {len(missing)} of the configuration's {len(model.ids)} {kind} not found "
+                f"reference image: {len(missing)} of the configuration's {len(model.ids)} {kind.name} not found "
                 f"(e.g. {missing[0]!r}); was the config written for this reference?"
             )
         meas = meas.subset([pos[fid] for fid in model.ids])
-    if kind in ("lines", "regions") and model.planes_cd is None:
-        # no geometry: assume a fronto-parallel plane at Z_default
-        model = replace(model, planes_cd=np.tile([0.0, 0.0, 1.0, -model.Z_default], (K, 1)))
-    if cfg.scheme in ("pbvs",) and model.cdTt is None and kind != "keypoints":
+    model = kind.default_model(model, K)
+    if get_scheme(cfg.scheme).needs_pose and model.cdTt is None:
         raise ValueError(
-            f"reference image: PBVS needs the 3D geometry of the {kind} (4+ known points) "
+            f"reference image: {cfg.scheme.upper()} needs the 3D geometry of the {kind.name} (4+ known points) "
             "to estimate the pose; none could be estimated"
         )
-    return Reference(meas, model, camera, matcher)
-
-
-def _plane_depths(meas: Measurement, planes) -> np.ndarray:
-    out = np.empty(len(meas))
-    for k in range(len(meas)):
-        A, B, C = plane_inverse_depth(planes[k])
-        x, y = meas.values[k] if meas.valid[k] else (0.0, 0.0)
-        inv = A * x + B * y + C
-        out[k] = 1.0 / inv if inv > 0 else np.nan
-    return out
+    return Reference(meas, model, camera, matcher, kind.name)
 
 
 # --------------------------------------------------------------------------- the step
@@ -515,202 +307,101 @@ def servo_step(
 ) -> tuple[StepResult, StepState]:
     """One control step from one image. Pure in (image, t, reference, cfg, state)."""
     camera = camera or reference.camera
+    kind, scheme = KINDS[cfg.features], SCHEMES[cfg.scheme]
     # OpenCV's RANSAC draws from a process-wide RNG: reseed it so that a frame's result cannot
-    # depend on what ran before (teach and replay call it in different orders). On the poster
-    # scene's frames the inlier sets came out the same either way (checked); this makes it certain.
+    # depend on what ran before (teach and replay call it in different orders).
     cv2.setRNGSeed(cfg.ransac_seed)
-    meas = _measure(cfg.features, image, camera, reference, state.previous, t)
+    meas = kind.measure(image, camera, reference, state.previous, t)
     ref = reference.measurement
-    model = reference.model
     K = len(meas)
     pred = predict_uv(ref, meas if meas.n_valid else state.previous)
     n_valid = meas.n_valid
-    rTc = cfg.rTc
     cJq = camera_jacobian(cfg.robot)
     err_px = meas.error_px(ref)
-    min_needed = min(cfg.min_features, K)
-    if cfg.features == "keypoints":
-        min_needed = max(min_needed, 8)
-    elif cfg.scheme in ("pbvs", "hybrid"):
-        min_needed = max(min_needed, 4)
+    assert cfg.min_features is not None and cfg.border_px is not None and cfg.stop_px is not None
+    min_needed = max(min(cfg.min_features, K), scheme.min_features)
 
-    def finish(
-        status,
-        q_dot,
-        step=None,
-        margin=math.nan,
-        norm=math.nan,
-        cTt=None,
-        converged=False,
-        mode="",
-        scale=1.0,
-        new_state=None,
-    ):
-        v, w = float(q_dot[0]), float(q_dot[1])
-        res = StepResult(
-            state.k,
-            t,
-            status,
-            meas,
-            pred,
-            v,
-            w,
-            cJq @ np.array([v, w]),
-            err_px,
-            norm,
-            margin,
-            n_valid,
-            converged,
-            cTt,
-            mode,
-            scale,
+    def result(status, q, *, margin=math.nan, norm=math.nan, cTt=None, stop_rule="", mode="", scale=1.0, pose=None):
+        v, w = float(q[0]), float(q[1])
+        return StepResult(
+            k=state.k,
+            t=t,
+            status=status,
+            measurement=meas,
+            predicted_uv_px=pred,
+            v=v,
+            omega=w,
+            twist=cJq @ np.array([v, w]),
+            feature_error_px=err_px,
+            error_norm=norm,
+            margin=margin,
+            n_features=n_valid,
+            converged=bool(stop_rule),
+            cTt=cTt,
+            mode=mode,
+            saturation=scale,
+            stop_rule=stop_rule,
+            pose_error=pose,
         )
-        return res, new_state
 
-    if n_valid < min_needed:
+    def hold():
         lost = state.lost_steps + 1
         status = "lost" if lost <= cfg.hold_steps else "stop"
-        return finish(status, np.zeros(2), new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0))
+        return result(status, np.zeros(2)), replace(state, k=state.k + 1, lost_steps=lost, settled=0)
 
+    if n_valid < min_needed:
+        return hold()
     valid = meas.valid & ref.valid
-    weights = _border_weights(np.where(valid[:, None], meas.uv_px, np.nan), camera, cfg.border_px)
-    cTt = _pnp(model, meas, camera, state.cTt) if cfg.features != "lines" and cfg.features != "regions" else None
-    gain = AdaptiveGain(*cfg.gain) if isinstance(cfg.gain, (tuple, list)) else cfg.gain
-    pose_ok = False
+    weights = border_weights(np.where(valid[:, None], meas.uv_px, np.nan), camera, cfg.border_px)
+    cTt = kind.pose(reference, meas, camera, state.cTt)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the margin is logged; the law's warning would flood
-            if cfg.scheme == "ibvs":
-                law = IBVS(gain=gain, L_from=cfg.L_from, stop_error=_NEVER, warn_margin=False)
-                if cfg.features in ("dots", "tags", "keypoints"):
-                    Z = _depths(model, cTt, K)
-                    Zs = _depths(model, None, K)
-                    s = _points_fs(meas.values, Z, valid, weights)
-                    s_star = _points_fs(ref.values, Zs, ref.valid, np.ones(K))
-                elif cfg.features == "lines":
-                    s = FeatureSet.from_lines(
-                        np.nan_to_num(meas.values),
-                        model.planes_cd,
-                        valid=tuple(map(bool, valid)),
-                        weights=tuple(map(float, weights)),
-                    )
-                    s_star = FeatureSet.from_lines(ref.values, model.planes_cd, valid=tuple(map(bool, ref.valid)))
-                    law = replace(law, L_from="desired")
-                else:
-                    Zs = np.array([1.0 / max(plane_inverse_depth(p)[2], 1e-6) for p in model.planes_cd])
-                    a_star = np.where(ref.valid, ref.values[:, 0], 1.0)
-                    comps = ("xn", "yn", "an")
-                    s = _region_fs(meas, camera, model.planes_cd, valid, a_star, Zs, comps)
-                    s_star = _region_fs(ref, camera, model.planes_cd, ref.valid, a_star, Zs, comps)
-                    law = replace(law, L_from="desired")
-                step = law(s, s_star, cJq)
-            elif cfg.scheme == "pbvs":
-                if cTt is None or model.cdTt is None:
-                    lost = state.lost_steps + 1
-                    return finish(
-                        "lost" if lost <= cfg.hold_steps else "stop",
-                        np.zeros(2),
-                        new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0),
-                    )
-                cdTc = model.cdTt @ inv_T(cTt)
-                x_r, y_r, phi_r = robot_pose_error(cdTc, rTc)
-                pose_ok = math.hypot(x_r, y_r) < cfg.stop_pose_m and abs(phi_r) < cfg.stop_pose_rad
-                s_pose = FeatureSet((PoseFeature.from_cdTc(cdTc),))
-                if math.hypot(x_r, y_r) > cfg.pbvs_near_m:
-                    # far: the posture law corrects the lateral offset with a curved path
-                    g, k_, h = cfg.posture_gains
-                    law = PosturePBVS(rTc=rTc, gamma=g, k=k_, h=h, stop_error=_NEVER)
-                    step = law(s_pose, None, cJq)
-                else:
-                    # near: the polar angles of the posture law are singular at the goal (pose
-                    # noise swings them by pi); the (t, theta u) law projected on (v, omega) is not
-                    law = PBVS(gain=gain, L_from="current", stop_error=_NEVER, warn_margin=False)
-                    step = law(s_pose, FeatureSet((PoseFeature.desired("cdTc"),)), cJq)
-            else:  # hybrid 2.5D: rotation and depth ratio from the pose/homography, one image point
-                cdR, ratio, j = _hybrid_geometry(model, meas, ref, camera, cTt, valid)
-                if cdR is None:
-                    lost = state.lost_steps + 1
-                    return finish(
-                        "lost" if lost <= cfg.hold_steps else "stop",
-                        np.zeros(2),
-                        new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0),
-                    )
-                Zs = _depths(model, None, K)
-                Zj = float(Zs[j] * ratio)
-                s = FeatureSet((Hybrid25DFeature.from_homography(*meas.values[j], cdR, ratio, Zj),))
-                s_star = FeatureSet((Hybrid25DFeature.desired(*ref.values[j], float(Zs[j])),))
-                law = Hybrid25D(gain=gain, L_from="current", stop_error=_NEVER, warn_margin=False)
-                step = law(s, s_star, cJq)
+            ls = scheme.step(kind, meas, reference, cfg, cJq, valid, weights, cTt)
     except ServoError:
-        lost = state.lost_steps + 1
-        return finish(
-            "lost" if lost <= cfg.hold_steps else "stop",
-            np.zeros(2),
-            new_state=replace(state, k=state.k + 1, lost_steps=lost, settled=0),
-        )
+        return hold()
+    step = ls.step
+    if step is None:
+        return hold()
     q = np.asarray(step.q_dot, float)
-    frac = float(valid.sum()) / max(int(ref.valid.sum()), 1)
-    if cfg.features == "keypoints":
-        # only a fraction of the reference keypoints is ever matched: enough inliers is "ok"
-        frac = 1.0 if valid.sum() >= MIN_KEYPOINTS_OK else frac
+    frac = kind.ok_fraction(int(valid.sum()), int(ref.valid.sum()))
     status = "ok" if frac >= 1.0 else "partial"
     if status == "partial":
         q = q * frac  # slow down while features are missing
     q, scale = cfg.robot.saturate(q)
-    small = err_px < cfg.stop_px
-    if cfg.scheme == "pbvs":  # PBVS stops on its own (task-space) error; pixels are a sanity bound
-        small = small and pose_ok
-    # a 2-DOF robot cannot remove every image error (a lateral offset is a local minimum of the
-    # law): stopped within settle_px counts as converged too
-    still = abs(q[0]) < cfg.still_v and abs(q[1]) < cfg.still_omega
-    small = small or (err_px < cfg.settle_px and still)
-    settled = state.settled + 1 if (status == "ok" and small) else 0
-    converged = settled >= cfg.settle_steps
+    rule = _stop_test(cfg, scheme.needs_pose, err_px, q, ls.pose_error)
+    settled = state.settled + 1 if (status == "ok" and rule) else 0
+    stop_rule = rule if settled >= cfg.settle_steps else ""
     new_state = StepState(state.k + 1, meas, 0, settled, state.q_dot0 if state.q_dot0 is not None else q, cTt)
-    return finish(
-        status, q, step, float(step.margin), float(step.error_norm), cTt, converged, step.mode, scale, new_state
+    res = result(
+        status,
+        q,
+        margin=float(step.margin),
+        norm=float(step.error_norm),
+        cTt=cTt,
+        stop_rule=stop_rule,
+        mode=step.mode,
+        scale=scale,
+        pose=ls.pose_error,
     )
+    return res, new_state
 
 
-def _hybrid_geometry(model: FeatureModel, meas: Measurement, ref: Measurement, camera: Camera, cTt, valid):
-    """(cdRc, Z/Z*, index of the servoed point) from the homography between reference and current points.
+def _stop_test(cfg: ServoConfig, needs_pose: bool, err_px: float, q, pose_error) -> str:
+    """The stop rule this step meets (``""``: none); see the module docstring.
 
-    The point is the valid one nearest to the centroid of the reference points. The rotation
-    and the depth ratio come from the plane homography (normal from the model when known).
+    PBVS meets only ``pose_threshold`` (its pose test, with pixels as a sanity bound); IBVS and
+    2½D meet ``feature_threshold`` or, when the command has died out near the goal, ``settled``.
     """
-    from vservo.vision import decompose_homography, estimate_homography
-
-    ok = valid.copy()
-    if ok.sum() < 4:
-        return None, None, None
-    G, inl = estimate_homography(ref.uv_px[ok], meas.uv_px[ok], 2.0)
-    if G is None:
-        return None, None, None
-    c = np.nanmean(ref.values[ok], axis=0)
-    idx = np.flatnonzero(ok)
-    j = int(idx[np.argmin(np.linalg.norm(ref.values[idx] - c, axis=1))])
-    hint = None
-    if model.cdTt is not None:
-        hint = model.cdTt[:3, 2]
-    # Z/Z* of point j: Hn p* = (Z/Z*) p with Hn = K^-1 G K normalized to unit middle singular value
-    Kc = camera.K
-    Hn = np.linalg.inv(Kc) @ G @ Kc
-    Hn /= np.linalg.svd(Hn, compute_uv=False)[1]
-    if np.linalg.norm(Hn * np.sign(Hn[2, 2]) - np.eye(3)) < NEAR_IDENTITY_H:
-        cRcd = np.eye(3)  # at the goal the decomposition is degenerate; the rotation is ~0 there
-    else:
-        sols = decompose_homography(G, camera, ref.uv_px[ok], hint)
-        if sols:
-            cRcd = sols[0].R
-        elif cTt is not None and model.cdTt is not None:
-            cRcd = cTt[:3, :3] @ model.cdTt[:3, :3].T  # from the PnP poses
-        else:
-            return None, None, None
-    ps = np.array([*ref.values[j], 1.0])
-    hp = Hn @ ps
-    if hp[2] < 0:
-        hp = -hp
-    ratio = float(hp[2])
-    if not ratio > 0:
-        return None, None, None
-    return cRcd.T, ratio, j
+    assert cfg.stop_px is not None
+    small = err_px < cfg.stop_px
+    if needs_pose:
+        if pose_error is None:
+            return ""
+        x_r, y_r, phi_r = pose_error
+        pose_ok = math.hypot(x_r, y_r) < cfg.stop_pose_m and abs(phi_r) < cfg.stop_pose_rad
+        return "pose_threshold" if (small and pose_ok) else ""
+    if small:
+        return "feature_threshold"
+    still = abs(q[0]) < cfg.still_v and abs(q[1]) < cfg.still_omega
+    return "settled" if (err_px < cfg.settle_px and still) else ""

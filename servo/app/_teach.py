@@ -32,6 +32,7 @@ import numpy as np
 
 from vservo.control import MPCTracker, path_between_poses, tracking_error, unicycle_step, velocity_profile
 from vservo.scenes import Dots, Poster, Scene, Tag, render
+from vservo.servo.kinds import KINDS, FeatureModel, Reference, get_kind, get_scheme
 from vservo.vision import (
     Camera,
     KeypointMatcher,
@@ -45,8 +46,6 @@ from vservo.vision import (
 
 from ._draw import annotate, fmt_cmd
 from ._pipeline import (
-    FeatureModel,
-    Reference,
     ServoConfig,
     StepState,
     build_reference,
@@ -123,17 +122,11 @@ def planar_pose(wTr) -> tuple[float, float, float]:
 
 
 def default_features(scene: Scene) -> str:
+    """The first registered feature kind whose targets the scene has."""
     kinds = {t.kind for t in scene.targets}
-    for kind, feat in (
-        ("dots", "dots"),
-        ("tag", "tags"),
-        ("frame", "lines"),
-        ("tape", "lines"),
-        ("region", "regions"),
-        ("poster", "keypoints"),
-    ):
-        if kind in kinds:
-            return feat
+    for name, kind in KINDS.items():
+        if kinds & set(kind.scene_targets):
+            return name
     raise ValueError(f"scene {scene.name!r}: has no targets to servo on")
 
 
@@ -222,83 +215,21 @@ def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) 
             f"reference image: no known target of scene {scene.name!r} found ({', '.join(kinds)}); "
             "cannot tell where the goal is"
         )
+    kind = get_kind(cfg.features)
     base = build_reference(image, camera, replace(cfg, scheme="ibvs"), min_features=1)
     meas = base.measurement
     truth = scene.truth(wTcd, camera)
     cdTw = inv_T(wTcd)
-    kind = cfg.features
-    keep, pts_w, planes = [], [], []
-    if kind in ("dots", "tags"):
-        cand = {p["id"]: p for p in truth["points"]}
-        for i, fid in enumerate(meas.ids):
-            if not meas.valid[i]:
-                continue
-            if kind == "tags":
-                p = cand.get(fid)
-            else:
-                d = [
-                    (np.linalg.norm(p["uv_px"] - meas.uv_px[i]), p) for p in cand.values() if p["id"].startswith("dot")
-                ]
-                p = min(d, key=lambda x: x[0])[1] if d else None
-                if p is not None and np.linalg.norm(p["uv_px"] - meas.uv_px[i]) > 4.0:
-                    p = None
-            if p is not None:
-                keep.append(i)
-                pts_w.append(p["P_w"])
-    elif kind == "keypoints":
-        # every reference keypoint keeps its row (the matcher reports them all); those off the
-        # poster get no 3D point (NaN) and are used with the default depth
-        posters = [t for t in scene.targets if isinstance(t, Poster)] or [t for t in scene.targets]
-        for i in range(len(meas)):
-            ray = np.array([*meas.values[i], 1.0])
-            P = None
-            for t in posters:
-                P = _ray_plane(wTcd, ray, t)
-                if P is not None:
-                    break
-            keep.append(i)
-            pts_w.append(P if P is not None else np.full(3, np.nan))
-    elif kind == "lines":
-        for i in range(len(meas)):
-            if not meas.valid[i]:
-                continue
-            rho, th = meas.values[i]
-            best, bd = None, 1e9
-            for ln in truth["lines"]:
-                dth = abs(wrap_angle(th - ln["theta"]))
-                r = ln["rho"]
-                if dth > math.pi / 2:
-                    dth, r = math.pi - dth, -r
-                d = dth * 50 + abs(rho - r) * 50
-                if d < bd:
-                    best, bd = ln, d
-            if best is not None and bd < 0.5:
-                keep.append(i)
-                planes.append(best["plane_c"])
-    elif kind == "regions":
-        region_targets = {t.name for t in scene.targets if t.kind == "region"}
-        regs = [r for r in truth["regions"] if r["target"] in region_targets]
-        for i in range(len(meas)):
-            if not meas.valid[i] or not regs:
-                continue
-            d = [(np.linalg.norm(r["centroid_px"] - meas.uv_px[i]), r) for r in regs]
-            dist, r = min(d, key=lambda x: x[0])
-            if dist < 3.0 and abs(r["area_px"] - meas.extra["area_px"][i]) < 0.05 * r["area_px"]:
-                t = scene.target(r["target"])
-                keep.append(i)
-                n_c = cdTw[:3, :3] @ t.plane_w[:3]
-                planes.append(np.append(n_c, t.plane_w[:3] @ wTcd[:3, 3] + t.plane_w[3]))
-    need = 4 if kind in ("dots", "tags") else (20 if kind == "keypoints" else 1)
-    if cfg.scheme in ("pbvs", "hybrid"):
-        need = max(need, 4)
-    found = len(keep) if kind != "keypoints" else int(np.isfinite(np.array(pts_w)).all(axis=1).sum())
-    if found < need:
-        raise ValueError(f"reference image: found {found} {kind} on the scene's targets (need at least {need})")
-    keep = np.array(keep)
-    sub = meas.subset(keep)
-    if pts_w:
+    tie = kind.from_scene(meas, truth, scene, wTcd)
+    need = max(kind.defaults.reference_min, get_scheme(cfg.scheme).min_features)
+    if tie.found < need:
+        raise ValueError(
+            f"reference image: found {tie.found} {kind.name} on the scene's targets (need at least {need})"
+        )
+    sub = meas.subset(np.array(tie.keep))
+    if tie.points_w:
         # a common target frame: the fitted plane of the points (z = 0 when coplanar)
-        P_w = np.array(pts_w)
+        P_w = np.array(tie.points_w)
         fin = np.isfinite(P_w).all(axis=1)
         c = P_w[fin].mean(axis=0)
         _, _, Vt = np.linalg.svd(P_w[fin] - c)
@@ -309,29 +240,11 @@ def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) 
         wTt[:3, :3], wTt[:3, 3] = R, c
         cdTt = cdTw @ wTt
         P_cd = P_w @ cdTw[:3, :3].T + cdTw[:3, 3]
-        model = FeatureModel(sub.ids, P_t, None, P_cd[:, 2], cdTt)
+        model = FeatureModel(ids=sub.ids, points_t=P_t, Z_star=P_cd[:, 2], cdTt=cdTt)
     else:
-        model = FeatureModel(sub.ids, None, np.array(planes), None, None)
-    ref = Reference(sub, model, camera, base.matcher if kind == "keypoints" else None)
+        model = FeatureModel(ids=sub.ids, planes_cd=np.array(tie.planes_cd))
+    ref = Reference(sub, model, camera, base.matcher, kind.name)
     return ref, wTcd, how
-
-
-def _ray_plane(wTcd, ray_c, target):
-    """World point where the camera ray hits ``target``'s rectangle (None if it misses)."""
-    n = target.wTt[:3, 2]
-    o = wTcd[:3, 3]
-    d = wTcd[:3, :3] @ ray_c
-    den = n @ d
-    if abs(den) < 1e-9:
-        return None
-    s = n @ (target.wTt[:3, 3] - o) / den
-    if s <= 0:
-        return None
-    P = o + s * d
-    P_t = inv_T(target.wTt)[:3, :3] @ P + inv_T(target.wTt)[:3, 3]
-    if isinstance(target, Poster) and (abs(P_t[0]) > target.width / 2 - 1e-3 or abs(P_t[1]) > target.height / 2 - 1e-3):
-        return None
-    return P
 
 
 # --------------------------------------------------------------------------- the run

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from vservo.servo.app._pipeline import FeatureModel, ServoConfig, StepState, _border_weights, servo_step
+from vservo.servo.app._pipeline import FeatureModel, ServoConfig, StepState, servo_step
+from vservo.servo.kinds import border_weights
 
 pytestmark = pytest.mark.render
 
@@ -83,7 +84,7 @@ def test_border_weights():
 
     cam = Camera(500, 500, 319.5, 239.5, 640, 480)
     uv = np.array([[320.0, 240.0], [-0.5, 240.0], [7.0, 240.0], [320.0, 479.5 - 15.0], [np.nan, np.nan]])
-    w = _border_weights(uv, cam, 15.0)
+    w = border_weights(uv, cam, 15.0)
     np.testing.assert_allclose(w, [1.0, 0.0, 7.5 / 15.0, 1.0, 0.0], atol=1e-12)
 
 
