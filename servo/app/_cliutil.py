@@ -277,37 +277,36 @@ def image_truncation(data: bytes) -> str | None:
     return None
 
 
-def read_image_arg(path, name: str, flags=None) -> np.ndarray:
-    """An 8-bit image file as RGB (or grey, RGBA with ``IMREAD_UNCHANGED``), complete and of a sane size.
+def read_image_arg(path, name: str) -> np.ndarray:
+    """An image file as RGB uint8 (H, W, 3), read by THE image reader
+    (:func:`vservo.vision.read_image`), complete and of a sane size.
 
-    Refuses missing, unreadable, truncated and oversized images with ``UserError`` naming ``name``.
+    Refuses missing, unreadable, truncated (a decoder returns the top part of a cut JPEG) and
+    oversized images with ``UserError`` naming ``name``.
     """
-    import cv2
+    from vservo.vision import InputError, read_image
 
     p = check_input_file(path, name, what="image file")
-    data = np.fromfile(str(p), np.uint8)
-    if data.size == 0:
+    with open(p, "rb") as f:
+        head = f.read(64)
+        f.seek(0, os.SEEK_END)
+        size = f.tell()
+    if size == 0:
         raise UserError(f"{name} {path}: empty file", name)
-    why = image_truncation(data.tobytes())
+    why = image_truncation(p.read_bytes()) if head[:2] == b"\xff\xd8" or head[:4] == b"\x89PNG" else None
     if why:
         raise UserError(f"{name} {path}: {why}", name)
     try:
-        img = cv2.imdecode(data, cv2.IMREAD_COLOR if flags is None else flags)
-    except cv2.error:
-        img = None
-    if img is None or img.size == 0:
-        raise UserError(f"{name} {path}: not a readable image", name)
-    if img.dtype != np.uint8:
-        raise UserError(f"{name} {path}: expected an 8-bit image, got {img.dtype}", name)
+        img = read_image(p)
+    except InputError as exc:
+        raise UserError(
+            f"{name} {path}: not a readable image ({clean_message(exc).removeprefix(str(p) + ': ')})", name
+        ) from None
     if max(img.shape[:2]) > MAX_IMAGE_SIDE_PX:
         raise UserError(
             f"{name} {path}: {img.shape[1]}x{img.shape[0]} is above the limit of {MAX_IMAGE_SIDE_PX} px per side",
             name,
         )
-    if img.ndim == 3 and img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    elif img.ndim == 3 and img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
     return img
 
 

@@ -33,7 +33,7 @@ def add_arguments(p) -> None:
 
 
 def _read_image(path: str, name: str) -> np.ndarray:
-    return read_image_arg(path, name, cv2.IMREAD_UNCHANGED)
+    return read_image_arg(path, name)
 
 
 def _parse_color(text):
