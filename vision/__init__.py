@@ -16,6 +16,7 @@ from ._frames import (
     VideoSource,
     camera_from_camera_info,
     decode_image_message,
+    image_truncation,
     open_source,
     read_image,
 )
@@ -77,6 +78,7 @@ __all__ = [
     "VideoSource",
     "camera_from_camera_info",
     "decode_image_message",
+    "image_truncation",
     "open_source",
     "read_image",
     "AMBIGUITY_RATIO",

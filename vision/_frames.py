@@ -36,6 +36,7 @@ __all__ = [
     "VideoSource",
     "camera_from_camera_info",
     "decode_image_message",
+    "image_truncation",
     "open_source",
     "read_image",
 ]
@@ -119,10 +120,30 @@ def _read_image_file(path: Path) -> tuple[np.ndarray | None, str]:
         return None, f"cannot read file: {exc.strerror or exc}"
     if data.size == 0:
         return None, "empty file"
+    cut = image_truncation(data)
+    if cut:  # a decoder would return the part before the cut, with no error
+        return None, cut
     bgr = _imdecode(data)
     if bgr is None:
         return None, "cannot decode the image (corrupt or truncated file)"
     return _to_rgb(bgr), ""
+
+
+def image_truncation(data) -> str | None:
+    """Why an encoded PNG or JPEG is incomplete, or None (complete, or another format).
+
+    OpenCV decodes a JPEG cut short without an error (the missing rows grey). JPEG: an
+    end-of-image marker must follow the last start-of-scan marker; PNG: the ``IEND`` chunk must
+    end the data. Other formats are left to the decoder.
+    """
+    b = data if isinstance(data, bytes) else np.asarray(data, np.uint8).tobytes()
+    if b[:2] == b"\xff\xd8":
+        sos = b.rfind(b"\xff\xda")
+        if sos < 0 or b.find(b"\xff\xd9", sos) < 0:
+            return "truncated JPEG (no end-of-image marker after the image data)"
+    elif b[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in b[-64:]:
+        return "truncated PNG (no IEND chunk at the end)"
+    return None
 
 
 def _imdecode(data: np.ndarray):
@@ -375,6 +396,9 @@ def decode_image_message(msg) -> tuple[np.ndarray | None, str]:
         return cv2.cvtColor(arr, conv), ""
     if data.size == 0:
         return None, "empty compressed image"
+    cut = image_truncation(data)
+    if cut:
+        return None, cut
     bgr = _imdecode(data)
     if bgr is None:
         return None, f"cannot decode the compressed image (format {getattr(msg, 'format', '?')!r})"

@@ -262,21 +262,6 @@ def check_input_file(path, name: str, text: bool = False, what: str = "file") ->
     return p
 
 
-def image_truncation(data: bytes) -> str | None:
-    """Why an encoded PNG or JPEG is incomplete (a decoder would return a part), or None.
-
-    JPEG: an end-of-image marker after the last start-of-scan; PNG: an ``IEND`` chunk.
-    Other formats are left to the decoder.
-    """
-    if data[:2] == b"\xff\xd8":
-        sos = data.rfind(b"\xff\xda")
-        if sos < 0 or data.find(b"\xff\xd9", sos) < 0:
-            return "truncated JPEG (no end-of-image marker after the image data)"
-    elif data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-64:]:
-        return "truncated PNG (no IEND chunk at the end)"
-    return None
-
-
 def read_image_arg(path, name: str) -> np.ndarray:
     """An image file as RGB uint8 (H, W, 3), read by THE image reader
     (:func:`vservo.vision.read_image`), complete and of a sane size.
@@ -287,21 +272,11 @@ def read_image_arg(path, name: str) -> np.ndarray:
     from vservo.vision import InputError, read_image
 
     p = check_input_file(path, name, what="image file")
-    with open(p, "rb") as f:
-        head = f.read(64)
-        f.seek(0, os.SEEK_END)
-        size = f.tell()
-    if size == 0:
-        raise UserError(f"{name} {path}: empty file", name)
-    why = image_truncation(p.read_bytes()) if head[:2] == b"\xff\xd8" or head[:4] == b"\x89PNG" else None
-    if why:
-        raise UserError(f"{name} {path}: {why}", name)
     try:
-        img = read_image(p)
+        img = read_image(p)  # refuses a truncated JPEG or PNG (a decoder would return a part of it)
     except InputError as exc:
-        raise UserError(
-            f"{name} {path}: not a readable image ({clean_message(exc).removeprefix(str(p) + ': ')})", name
-        ) from None
+        why = clean_message(exc).removeprefix(str(p) + ": ")
+        raise UserError(f"{name} {path}: not a readable image ({why})", name) from None
     if max(img.shape[:2]) > MAX_IMAGE_SIDE_PX:
         raise UserError(
             f"{name} {path}: {img.shape[1]}x{img.shape[0]} is above the limit of {MAX_IMAGE_SIDE_PX} px per side",
