@@ -151,21 +151,27 @@ class CsvLog:
     """A CSV log with a fixed header; each call's rows reach the file in one ``write`` system call.
 
     Unbuffered: a process killed at any moment (even ``kill -9``) leaves whole rows only.
+    ``path`` None: count the rows, write nothing (a run without outputs).
     """
 
-    def __init__(self, path: Path, columns: list[str]):
-        self.path = Path(path)
+    def __init__(self, path: Path | None, columns: list[str]):
+        self.path = Path(path) if path is not None else None
         self.columns = list(columns)
-        self._fd: int | None = os.open(str(self.path), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        self._write([self.columns])
         self.rows = 0
+        self._fd: int | None = None
+        self._open = True
+        if self.path is not None:
+            self._fd = os.open(str(self.path), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            self._write([self.columns])
 
     def _write(self, rows) -> None:
         buf = io.StringIO()
         csv.writer(buf).writerows(rows)
         data = buf.getvalue().encode()
-        if self._fd is None:
+        if not self._open:
             raise ValueError(f"{self.path}: log is closed")
+        if self._fd is None:
+            return
         while data:  # a regular file takes it whole; a short write is finished, never interleaved
             n = os.write(self._fd, data)
             data = data[n:]
@@ -180,9 +186,10 @@ class CsvLog:
 
     @property
     def closed(self) -> bool:
-        return self._fd is None
+        return not self._open
 
     def close(self) -> None:
+        self._open = False
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
@@ -264,12 +271,15 @@ class RunFolder:
         p = self.file(name, key)
         return write_atomic(p, json.dumps(to_jsonable(obj), indent=2))
 
-    def write_summary(self, summary: dict, status: str = "done") -> dict:
+    def write_summary(self, summary: dict, status: str | None = None) -> dict:
         """Attach the outputs written so far to ``summary`` and write ``summary.json`` (atomically).
 
-        ``status`` is ``"running"`` for the summary written at the start, ``"done"`` at the end.
+        ``status``: ``"running"`` for the summary written at the start, ``"done"`` at the end;
+        None keeps the summary's own ``"status"`` (``"done"`` if it has none).
         """
-        summary["status"] = status
+        if status is not None:
+            summary["status"] = status
+        summary.setdefault("status", "done")
         summary["outputs"] = dict(self.outputs)
         summary["outputs"]["summary"] = str(self.file("summary.json"))
         self.write_json("summary.json", summary, "summary")
