@@ -1,15 +1,15 @@
 """Replay throughput: frames per second on 640x480 frames of the default scene, for dots and tags,
-with and without the annotated video.
+with and without the video.
 
 Frames are rendered once (EGL) along the final approach (robot 0.35 m to 0.02 m before the goal,
 with a little heading wobble), then replayed:
 
-- ``memory``: frames already decoded (RGB arrays): the replay loop (``servo_step`` + log row),
-  optionally with the annotated video (``annotate`` + mp4v encoding);
+- ``memory``: frames already decoded (RGB arrays): THE loop's servo phase on a recorded world
+  (``servo_step`` + a CSV row), optionally writing the raw frames to an mp4v video;
 - ``mp4``: end to end with ``run_replay`` from an mp4v file (decoding, log, summary; no plots).
 
 Also per-frame medians of the stages: ``servo_step``, the feature measurement alone
-(``_measure``), ``annotate``, the mp4v write, and the mp4 decode.
+(the kind's ``measure``), the mp4v write, and the mp4 decode.
 
 Usage: ``.venv/bin/python bench/replay.py [--frames N] [--repeat R] [--json FILE]``.
 """
@@ -44,7 +44,7 @@ def render_frames(n: int):
 
 
 def case_setup(scene, ref_rgb, features):
-    from vservo.servo.app._teach import reference_from_scene, servo_config_for
+    from vservo.servo.app import reference_from_scene, servo_config_for
 
     cfg = servo_config_for(scene, "ibvs", features, 0.05)
     reference, _, _ = reference_from_scene(ref_rgb, scene.camera, scene, cfg)
@@ -52,34 +52,55 @@ def case_setup(scene, ref_rgb, features):
 
 
 def loop(frames, reference, cfg, camera, video_path=None, log_path=None):
-    """The replay loop on decoded frames; returns (wall time [s], statuses)."""
-    from vservo.servo.app._replay import LOG_COLUMNS, _annotated, _row, replay_frames
-    from vservo.servo.app._runfolder import CsvLog, VideoOut
+    """THE loop's servo phase on decoded frames (a recorded world), one CSV row per frame and
+    optionally the (raw) frames to an mp4v video; returns (wall time [s], statuses)."""
+    import csv
+
+    from vservo.servo.app import RecordedWorld, servo_phase
     from vservo.vision import Frame
 
     fr = [Frame(i, f"{i}", i * cfg.dt, img) for i, img in enumerate(frames)]
-    logf = CsvLog(log_path, LOG_COLUMNS)
-    video = VideoOut(video_path, 20.0) if video_path else None
-    K = len(reference.measurement)
+    cols = ["frame", "t", "status", "v", "omega", "feature_error_px", "margin", "n_features", "stop_rule"]
+    f = open(log_path, "w", newline="")  # noqa: SIM115
+    w = csv.writer(f)
+    w.writerow(cols)
+    vw = None
+    if video_path:
+        vw = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), 20.0, (camera.width, camera.height))
     statuses = []
-    t0 = time.perf_counter()
-    for f, status, res, detail in replay_frames(fr, reference, cfg, camera):
-        logf.write(_row(f, status, res, detail, K))
-        if video is not None:
-            video.write(_annotated(f, status, res, detail, reference, cfg, camera))
+
+    def record(frame, status, res, detail):
+        r = (
+            frame.index,
+            frame.t,
+            status,
+            res.v,
+            res.omega,
+            res.feature_error_px,
+            res.margin,
+            res.n_features,
+            res.stop_rule,
+        )
+        w.writerow([repr(x) if isinstance(x, float) else x for x in r])
+        f.flush()
+        if vw is not None:
+            vw.write(cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR))
         statuses.append(status)
-    if video is not None:
-        video.close()
-    logf.close()
+
+    t0 = time.perf_counter()
+    servo_phase(RecordedWorld(fr, camera, cfg.dt), reference, cfg, record, until_stop_rule=False)
+    if vw is not None:
+        vw.release()
+    f.close()
     return time.perf_counter() - t0, statuses
 
 
 def stage_times(frames, reference, cfg, camera, tmp: Path):
     """Per-frame medians [ms] of the stages."""
-    from vservo.servo.app._draw import annotate
-    from vservo.servo.app._pipeline import StepState, _measure, servo_step
+    from vservo.servo.app import StepState, servo_step
+    from vservo.servo.kinds import KINDS
 
-    step, meas, ann, enc = [], [], [], []
+    step, meas, enc = [], [], []
     state = StepState()
     results = []
     for img in frames:
@@ -87,29 +108,19 @@ def stage_times(frames, reference, cfg, camera, tmp: Path):
         res, new = servo_step(img, 0.0, reference, cfg, state, camera)
         step.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        _measure(cfg.features, img, camera, reference, state.previous, 0.0)
+        KINDS[cfg.features].measure(img, camera, reference, state.previous, 0.0)
         meas.append(time.perf_counter() - t0)
         state = new
         results.append(res)
     vw = cv2.VideoWriter(str(tmp / "stage.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 20.0, (camera.width, camera.height))
-    for img, res in zip(frames, results):
-        bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-        t0 = time.perf_counter()
-        out = annotate(
-            bgr,
-            measurement=res.measurement,
-            reference=reference.measurement,
-            predicted_uv_px=res.predicted_uv_px,
-            status=res.status,
-            lines=["a", "b", "c", "d"],
-        )
-        ann.append(time.perf_counter() - t0)
+    for img in frames:
+        out = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
         t0 = time.perf_counter()
         vw.write(out)
         enc.append(time.perf_counter() - t0)
     vw.release()
     med = lambda xs: 1e3 * statistics.median(xs)  # noqa: E731
-    return {"step_ms": med(step), "measure_ms": med(meas), "annotate_ms": med(ann), "video_write_ms": med(enc)}
+    return {"step_ms": med(step), "measure_ms": med(meas), "video_write_ms": med(enc)}
 
 
 def decode_ms(path: Path) -> float:
@@ -131,7 +142,7 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=60, help="rendered frames per case (default 60)")
     args = p.parse_args()
     repeat = args.repeat or 5
-    from vservo.servo.app._replay import ReplayOptions, run_replay
+    from vservo.servo.app import ReplayOptions, run_replay
     from vservo.vision import save_camera
 
     scene, ref_rgb, frames = render_frames(args.frames)
@@ -150,11 +161,10 @@ def main() -> None:
             cfg, reference = case_setup(scene, ref_rgb, features)
             stages = stage_times(frames, reference, cfg, camera, tmp)
             # a config.toml for the end-to-end replay
-            from vservo.servo.app._runfolder import RunFolder
+            import tomli_w
 
-            RunFolder(tmp).write_toml(
-                f"config_{features}.toml", {"servo": cfg.to_dict(), "model": reference.model.to_dict()}
-            )
+            doc = {"servo": cfg.to_dict(), "model": reference.model.to_dict()}
+            (tmp / f"config_{features}.toml").write_text(tomli_w.dumps(doc))
             for with_video in (False, True):
                 times, statuses = [], []
                 for r in range(repeat + 1):
@@ -192,7 +202,7 @@ def main() -> None:
                         )
                     )
                     if r:
-                        e2e.append(s)
+                        e2e.append(s.to_dict())
                 fps = statistics.median(s["fps"] for s in e2e)
                 rows.append(
                     {
@@ -215,7 +225,6 @@ def main() -> None:
         ("ok", "ok"),
         ("step_ms", "servo_step ms"),
         ("measure_ms", "measure ms"),
-        ("annotate_ms", "annotate ms"),
         ("video_write_ms", "mp4v write ms"),
         ("decode_ms", "mp4 decode ms"),
     ]

@@ -17,8 +17,7 @@ def main() -> None:
     import numpy as np
 
     from vservo.scenes import load_scene, render
-    from vservo.servo.app._pipeline import StepState, servo_step
-    from vservo.servo.app._teach import _unicycle, reference_from_scene, servo_config_for
+    from vservo.servo.app import StepState, reference_from_scene, servo_config_for, servo_step
 
     scene = load_scene("default")
     n = args.repeat or 120
@@ -36,7 +35,7 @@ def main() -> None:
             t1 = time.perf_counter()
             res, state = servo_step(frame.rgb, k * cfg.dt, ref, cfg, state)
             t2 = time.perf_counter()
-            q = _unicycle(q, res.v, res.omega, cfg.dt)
+            q = scene.robot.step(q, (res.v, res.omega), cfg.dt)
             t3 = time.perf_counter()
             if k >= 5:  # first frames: acquisition, shader warm-up
                 t_render.append(t1 - t0)

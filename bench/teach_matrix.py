@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-import tempfile
 
 from _common import parser, report
 
@@ -17,12 +16,10 @@ from _common import parser, report
 def run_one(args):
     name, scene_name, scheme, features, start, k = args
     from vservo.scenes import load_scene
-    from vservo.servo.app._teach import TeachError, TeachOptions, run_teach
+    from vservo.servo.app import TeachOptions, run_teach
 
-    out = tempfile.mkdtemp(prefix=f"vservo-{name}-{k}-")
     opt = TeachOptions(
         scene=load_scene(scene_name),
-        out=out,
         start=(start[0], start[1], math.radians(start[2])),
         scheme=scheme,
         features=features,
@@ -30,13 +27,7 @@ def run_one(args):
         plots=False,
         progress=False,
     )
-    try:
-        s = run_teach(opt)
-    except TeachError:
-        import json
-        from pathlib import Path
-
-        s = json.loads((Path(out) / "summary.json").read_text())
+    s = run_teach(opt).to_dict()
     return {
         "row": name,
         "scene": scene_name,
@@ -46,6 +37,7 @@ def run_one(args):
         "position_mm": s["final_position_error_m"] * 1e3,
         "heading_deg": s["final_heading_error_deg"],
         "feature_px": s["final_feature_error_px"],
+        "stop_rule": s["stop_rule"],
         "reason": s["reason"],
         "wall_s": s["wall_time_s"],
     }
@@ -56,7 +48,7 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--rows", help="comma-separated row names (default: all)")
     args = p.parse_args()
-    from vservo.servo.app._scenarios import MATRIX, STARTS
+    from vservo.servo.app._scenarios import MATRIX, STARTS  # the matrix table (a data module)
 
     rows = [r for r in MATRIX if not args.rows or r[0] in args.rows.split(",")]
     jobs = [(n, sc, sch, f, st, k) for (n, sc, sch, f) in rows for k, st in enumerate(STARTS[sc])]
@@ -77,7 +69,7 @@ def main() -> None:
             ("heading_deg", "head deg"),
             ("feature_px", "feat px"),
             ("wall_s", "wall s"),
-            ("reason", "reason"),
+            ("stop_rule", "stop rule"),
         ],
         args.json,
     )

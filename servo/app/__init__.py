@@ -1,0 +1,104 @@
+"""vservo.servo.app: the application layer — THE run loop (approach -> handoff -> servo) against a
+World, teach (rendered simulation), replay (recorded input), run folders, plots and the CLI.
+
+Public API::
+
+    from vservo.scenes import load_scene
+    from vservo.servo.app import run_teach, TeachOptions
+
+    result = run_teach(TeachOptions(scene=load_scene("default"), seed=0))   # no files written
+    result.converged, result.stop_rule, result.final_position_error_m
+    result.to_dict()                                                        # = summary.json
+
+    from vservo.servo.app import run_replay
+    run_replay(input="video.mp4", reference="ref.png", camera="cam.yaml", out="runs/replay")
+
+    # one step of the pipeline on your own frames (the frame reader is vservo.vision.open_source)
+    from vservo.servo.app import ServoConfig, StepState, build_reference, servo_step
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+#: public name -> private module: imported on first use, so that ``vservo <command>`` loads only
+#: what its command needs (the CLI imports this package)
+_EXPORTS = {
+    "HANDOFF_CRITERION": "_loop",
+    "approach_phase": "_loop",
+    "handoff": "_loop",
+    "servo_phase": "_loop",
+    "STOP_RULES": "_pipeline",
+    "FeatureModel": "_pipeline",
+    "Reference": "_pipeline",
+    "ServoConfig": "_pipeline",
+    "StepResult": "_pipeline",
+    "StepState": "_pipeline",
+    "build_reference": "_pipeline",
+    "servo_step": "_pipeline",
+    "ReplayOptions": "_replay",
+    "run_replay": "_replay",
+    "ReplayResult": "_results",
+    "TeachResult": "_results",
+    "TeachOptions": "_teach",
+    "reference_from_scene": "_teach",
+    "run_teach": "_teach",
+    "servo_config_for": "_teach",
+    "RecordedWorld": "_world",
+    "SimWorld": "_world",
+    "World": "_world",
+}
+
+if TYPE_CHECKING:
+    from ._loop import HANDOFF_CRITERION, approach_phase, handoff, servo_phase
+    from ._pipeline import (
+        STOP_RULES,
+        FeatureModel,
+        Reference,
+        ServoConfig,
+        StepResult,
+        StepState,
+        build_reference,
+        servo_step,
+    )
+    from ._replay import ReplayOptions, run_replay
+    from ._results import ReplayResult, TeachResult
+    from ._teach import TeachOptions, reference_from_scene, run_teach, servo_config_for
+    from ._world import RecordedWorld, SimWorld, World
+
+
+def __getattr__(name: str):
+    mod = _EXPORTS.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{mod}"), name)
+    globals()[name] = value
+    return value
+
+
+__all__ = [
+    "HANDOFF_CRITERION",
+    "STOP_RULES",
+    "FeatureModel",
+    "RecordedWorld",
+    "Reference",
+    "ReplayOptions",
+    "ReplayResult",
+    "ServoConfig",
+    "SimWorld",
+    "StepResult",
+    "StepState",
+    "TeachOptions",
+    "TeachResult",
+    "World",
+    "approach_phase",
+    "build_reference",
+    "handoff",
+    "reference_from_scene",
+    "run_replay",
+    "run_teach",
+    "servo_config_for",
+    "servo_phase",
+    "servo_step",
+]

@@ -27,7 +27,7 @@ import time
 import tomllib
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -36,10 +36,13 @@ import numpy as np
 from vservo.vision import Camera, Frame, FrameSource, InputError, load_camera, open_source, read_image
 
 from ._draw import annotate, fmt_cmd
-from ._pipeline import FeatureModel, Reference, ServoConfig, StepResult, StepState, build_reference, servo_step
+from ._loop import servo_phase
+from ._pipeline import FeatureModel, Reference, ServoConfig, StepResult, build_reference
+from ._results import ReplayResult
 from ._runfolder import CsvLog, RunFolder, VideoOut, read_log
+from ._world import RecordedWorld
 
-__all__ = ["LOG_COLUMNS", "ReplayOptions", "default_config", "load_replay_config", "replay_frames", "run_replay"]
+__all__ = ["LOG_COLUMNS", "STEP_ERRORS", "ReplayOptions", "default_config", "load_replay_config", "run_replay"]
 
 LOG_COLUMNS = [
     "frame",
@@ -62,6 +65,7 @@ LOG_COLUMNS = [
     "saturation",
     "step_status",
     "converged",
+    "stop_rule",
     "mode",
     "detail",
 ]
@@ -118,8 +122,10 @@ def teach_times(config_path: Path, folder: Path) -> dict:
 
 
 # =========================================================================== the loop
-@dataclass
+@dataclass(frozen=True)
 class ReplayOptions:
+    """Options of :func:`run_replay` (the CLI's ``vservo replay`` flags)."""
+
     input: Path
     reference: Path
     out: Path
@@ -228,35 +234,6 @@ def _setup(opt: ReplayOptions) -> _Setup:
     return _Setup(source, reference, cfg, camera, camera_from, skipped + [first], frames, doc)
 
 
-def replay_frames(frames, reference: Reference, cfg: ServoConfig, camera: Camera | None = None):
-    """Run the servo step over ``frames`` (iterable of :class:`Frame`); yields ``(frame, status,
-    result or None, detail)`` per frame. Unreadable frames (no image, wrong size) leave the
-    state where it was."""
-    camera = camera or reference.camera
-    state = StepState()
-    for fr in frames:
-        img = fr.image
-        if img is None:
-            yield fr, "unreadable", None, fr.error or "cannot decode the frame"
-            continue
-        if img.shape[:2] != (camera.height, camera.width):
-            yield (
-                fr,
-                "unreadable",
-                None,
-                f"frame is {img.shape[1]}x{img.shape[0]}, expected {camera.width}x{camera.height}",
-            )
-            continue
-        try:
-            res, new_state = servo_step(img, fr.t, reference, cfg, state, camera)
-        except (ValueError, RuntimeError, ArithmeticError, cv2.error, np.linalg.LinAlgError) as exc:
-            yield fr, "lost", None, f"servo step failed: {type(exc).__name__}: {_one_line(exc)}"
-            continue
-        state = new_state
-        status = "lost" if res.status in ("lost", "stop") else res.status
-        yield fr, status, res, ""
-
-
 def _row(fr: Frame, status: str, res: StepResult | None, detail: str, K: int) -> dict:
     row = {"frame": fr.index, "source": fr.source, "t": fr.t, "status": status, "detail": detail, "n_reference": K}
     if res is None:
@@ -277,6 +254,7 @@ def _row(fr: Frame, status: str, res: StepResult | None, detail: str, K: int) ->
             saturation=nan,
             step_status="",
             converged=False,
+            stop_rule="",
             mode="",
         )
         return row
@@ -297,6 +275,7 @@ def _row(fr: Frame, status: str, res: StepResult | None, detail: str, K: int) ->
         saturation=res.saturation,
         step_status=res.status,
         converged=res.converged,
+        stop_rule=res.stop_rule,
         mode=res.mode,
     )
     return row
@@ -331,12 +310,21 @@ def _annotated(
     )
 
 
-def run_replay(opt: ReplayOptions) -> dict:
-    """Replay a recording; write the run folder (log.csv, summary.json, video.mp4, plot); return
-    the summary (see CLI.md ``replay``). Bad input raises :class:`InputError` / ``ValueError``
-    before anything is written; a replay interrupted midway keeps its log and summary."""
+#: exceptions of a servo step on a recorded frame that mark that frame lost instead of ending
+#: the replay (a damaged frame must not stop the replay of the rest)
+STEP_ERRORS = (ValueError, RuntimeError, ArithmeticError, cv2.error, np.linalg.LinAlgError)
+
+
+def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
+    """Replay a recording with THE run loop's servo phase (:func:`._loop.servo_phase`) against
+    the recorded world; write the run folder (log.csv, summary.json, video.mp4, plot) and return
+    a :class:`ReplayResult` (``to_dict()`` is summary.json). ``run_replay(ReplayOptions(...))`` or
+    ``run_replay(input=..., reference=..., out=...)``. Bad input raises :class:`InputError` /
+    ``ValueError`` before anything is written; a replay interrupted midway keeps its log and
+    summary."""
     from tqdm import tqdm
 
+    opt = ReplayOptions(**kw) if opt is None else (replace(opt, **kw) if kw else opt)
     t_start = time.perf_counter()
     s = _setup(opt)
     src, reference, cfg, camera = s.source, s.reference, s.cfg, s.camera
@@ -345,15 +333,8 @@ def run_replay(opt: ReplayOptions) -> dict:
     logf = CsvLog(run.file("log.csv", "log"), LOG_COLUMNS)
     video = VideoOut(run.file("video.mp4", "video"), src.fps or 1.0 / cfg.dt) if opt.video else None
     counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0}
-    summary = {
-        "frames": 0,
-        "frames_ok": 0,
-        "frames_partial": 0,
-        "frames_lost": 0,
-        "frames_unreadable": 0,
-        "fps": math.nan,
+    head = {
         "seed": int(s.doc.get("run", {}).get("seed", 0)) if s.doc else 0,
-        "input": src.describe(),
         "reference": str(opt.reference),
         "camera": camera.to_dict(),
         "camera_from": s.camera_from,
@@ -361,8 +342,8 @@ def run_replay(opt: ReplayOptions) -> dict:
         "scheme": cfg.scheme,
         "features": cfg.features,
         "n_reference_features": K,
-        "interrupted": False,
     }
+    run.write_summary({**head, "status": "running", "input": src.describe()})
     bar = tqdm(
         total=src.length if opt.max_frames is None else min(src.length or opt.max_frames, opt.max_frames),
         disable=not opt.progress,
@@ -371,36 +352,41 @@ def run_replay(opt: ReplayOptions) -> dict:
         dynamic_ncols=True,
         desc="replay",
     )
-    first_unreadable, first_lost, converged_at, last = [], [], None, None
-    n = 0
-    t_loop = time.perf_counter()
+    first_unreadable: list[dict] = []
+    first_lost: list[int] = []
+    state: dict = {"converged_at": None, "rule": "", "last": None}
 
     def frames():
         yield from s.first
         yield from s.frames
 
+    def record(fr: Frame, status: str, res: StepResult | None, detail: str) -> None:
+        status = "lost" if status in ("lost", "stop") else status
+        logf.write(_row(fr, status, res, detail, K))
+        if video is not None:
+            video.write(_annotated(fr, status, res, detail, reference, cfg, camera))
+        counts[status] += 1
+        if status == "unreadable" and len(first_unreadable) < 20:
+            first_unreadable.append({"frame": fr.index, "source": fr.source, "detail": detail})
+        if status == "lost" and len(first_lost) < 20:
+            first_lost.append(fr.index)
+        if res is not None:
+            state["last"] = res
+            if res.converged and state["converged_at"] is None:
+                state["converged_at"], state["rule"] = fr.index, res.stop_rule
+        bar.update(1)
+
+    world = RecordedWorld(frames(), camera, cfg.dt)
+    interrupted, error = False, None
+    t_loop = time.perf_counter()
     try:
-        for fr, status, res, detail in replay_frames(frames(), reference, cfg, camera):
-            logf.write(_row(fr, status, res, detail, K))
-            if video is not None:
-                video.write(_annotated(fr, status, res, detail, reference, cfg, camera))
-            counts[status] += 1
-            n += 1
-            if status == "unreadable" and len(first_unreadable) < 20:
-                first_unreadable.append({"frame": fr.index, "source": fr.source, "detail": detail})
-            if status == "lost" and len(first_lost) < 20:
-                first_lost.append(fr.index)
-            if res is not None:
-                last = res
-                if res.converged and converged_at is None:
-                    converged_at = fr.index
-            bar.update(1)
-            if opt.max_frames is not None and n >= opt.max_frames:
-                break
+        servo_phase(
+            world, reference, cfg, record, max_steps=opt.max_frames, until_stop_rule=False, tolerate_errors=STEP_ERRORS
+        )
     except KeyboardInterrupt:
-        summary["interrupted"] = True
+        interrupted = True
     except BaseException as exc:  # recorded, then re-raised: the log keeps the rows written so far
-        summary["error"] = f"{type(exc).__name__}: {_one_line(exc)}"
+        error = f"{type(exc).__name__}: {_one_line(exc)}"
         raise
     finally:
         wall = time.perf_counter() - t_loop
@@ -409,32 +395,38 @@ def run_replay(opt: ReplayOptions) -> dict:
         if video is not None:
             video.close()
         src.close()
-        summary.update(
-            {
-                "frames": n,
-                "frames_ok": counts["ok"],
-                "frames_partial": counts["partial"],
-                "frames_lost": counts["lost"],
-                "frames_unreadable": counts["unreadable"],
-                "fps": n / wall if wall > 0 and n else math.nan,
-                "loop_time_s": wall,
-                "wall_time_s": time.perf_counter() - t_start,
-                "first_converged_frame": converged_at,
-                "lost_frames": first_lost,
-                "unreadable_frames": first_unreadable,
-                "final_feature_error_px": float(last.feature_error_px) if last is not None else math.nan,
-                "final_margin": float(last.margin) if last is not None else math.nan,
-                "input": src.describe(),
-            }
-        )
         if video is None:
             run.outputs.pop("video", None)
+        n = logf.rows
+        plot_error = None
         if opt.plots and n:
             try:
                 from ._plots import replay_plots
 
                 run.outputs.update(replay_plots(run.path))
             except Exception as exc:  # plots must not hide the replay's result
-                summary["plot_error"] = f"{type(exc).__name__}: {exc}"
-        run.write_summary(summary)
-    return summary
+                plot_error = f"{type(exc).__name__}: {exc}"
+        last = state["last"]
+        result = ReplayResult(
+            frames=n,
+            frames_ok=counts["ok"],
+            frames_partial=counts["partial"],
+            frames_lost=counts["lost"],
+            frames_unreadable=counts["unreadable"],
+            fps=n / wall if wall > 0 and n else math.nan,
+            stop_rule="interrupted" if interrupted else state["rule"],
+            first_converged_frame=state["converged_at"],
+            interrupted=interrupted,
+            input=src.describe(),
+            loop_time_s=wall,
+            wall_time_s=time.perf_counter() - t_start,
+            lost_frames=tuple(first_lost),
+            unreadable_frames=tuple(first_unreadable),
+            final_feature_error_px=float(last.feature_error_px) if last is not None else math.nan,
+            final_margin=float(last.margin) if last is not None else math.nan,
+            error=error,
+            plot_error=plot_error,
+            **head,
+        )
+        d = run.write_summary(result.to_dict())
+    return replace(result, outputs=d["outputs"])

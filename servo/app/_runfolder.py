@@ -23,26 +23,30 @@ __all__ = ["CsvLog", "RunFolder", "VideoOut", "read_log"]
 class CsvLog:
     """A CSV log with a fixed header, flushed after every row."""
 
-    def __init__(self, path: Path, columns: list[str]):
-        self.path = Path(path)
+    def __init__(self, path: Path | None, columns: list[str]):
+        """``path`` None: count the rows, write nothing (a run without outputs)."""
+        self.path = Path(path) if path is not None else None
         self.columns = list(columns)
-        self._f = open(self.path, "w", newline="")  # noqa: SIM115 (closed by close(); a log lives across steps)
-        self._w = csv.writer(self._f)
-        self._w.writerow(self.columns)
-        self._f.flush()
         self.rows = 0
+        self._f = None
+        if self.path is not None:
+            self._f = open(self.path, "w", newline="")  # noqa: SIM115 (closed by close(); a log lives across steps)
+            self._w = csv.writer(self._f)
+            self._w.writerow(self.columns)
+            self._f.flush()
 
     def write(self, row: dict) -> None:
         self.write_many([row])
 
     def write_many(self, rows: list[dict]) -> None:
         """Several rows (one step's), flushed once."""
-        self._w.writerows([_cell(r.get(c)) for c in self.columns] for r in rows)
-        self._f.flush()
+        if self._f is not None:
+            self._w.writerows([_cell(r.get(c)) for c in self.columns] for r in rows)
+            self._f.flush()
         self.rows += len(rows)
 
     def close(self) -> None:
-        if not self._f.closed:
+        if self._f is not None and not self._f.closed:
             self._f.close()
 
 

@@ -1,20 +1,18 @@
-r"""Teach by showing: approach with the MPC, hand off, servo on image features — in a rendered scene.
+r"""Teach by showing in a rendered scene: reference, approach, handoff, servo.
 
-The run (:func:`run_teach`):
+The run (:func:`run_teach`) is THE run loop of :mod:`._loop` against the rendered simulation
+(:class:`._world.SimWorld`):
 
 1. **Reference.** The user's reference image, or one rendered at the scene's goal. Its
-   features are measured; the known targets seen in it (tags, dots, poster) give the desired
-   camera pose ``wTcd`` by PnP, hence the goal robot pose. Reference features are tied to the
-   scene's geometry (3D points, planes) by projecting the scene at ``wTcd``.
-2. **Approach.** A quintic path from the start to a pre-goal pose (``standoff`` behind the goal,
-   on its heading, so that the final servo runs straight ahead), the time-optimal velocity
-   profile, tracked by the closed-form MPC. The robot pose used by the MPC is odometry (with
-   optional multiplicative noise, seeded) corrected by the PnP pose estimate whenever a known
-   target is seen.
-3. **Handoff** once the profile is finished and every reference feature is seen and matched
-   with a positive stability margin (logged as ``handoff``).
-4. **Servo** with :func:`vservo.servo.app._pipeline.servo_step` until converged, a time-out or a safe
-   stop (features lost beyond the hold policy).
+   features are measured by the kind; the known targets seen in it (tags, dots, poster) give
+   the desired camera pose ``wTcd`` by PnP, hence the goal robot pose. Reference features are
+   tied to the scene's geometry (3D points, planes) by the kind's ``from_scene``.
+2. **Approach** (:func:`._loop.approach_phase`): planned path, time-optimal profile, MPC on
+   odometry corrected by the pose from known targets.
+3. **Handoff** (:func:`._loop.handoff`): the criterion :data:`._loop.HANDOFF_CRITERION`,
+   recorded value by value in ``summary.json`` (``handoff``).
+4. **Servo** (:func:`._loop.servo_phase`) until a stop rule (``stop_rule``), a time-out or a
+   safe stop (features lost beyond the hold policy).
 """
 
 from __future__ import annotations
@@ -30,7 +28,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vservo.control import MPCTracker, path_between_poses, tracking_error, unicycle_step, velocity_profile
 from vservo.scenes import Dots, Poster, Scene, Tag, render
 from vservo.servo.kinds import KINDS, FeatureModel, Reference, get_kind, get_scheme
 from vservo.vision import (
@@ -45,15 +42,22 @@ from vservo.vision import (
 )
 
 from ._draw import annotate, fmt_cmd
-from ._pipeline import (
-    ServoConfig,
-    StepState,
-    build_reference,
-    servo_step,
-)
+from ._loop import Localizer, approach_phase, planar_pose, servo_phase
+from ._pipeline import ServoConfig, build_reference
+from ._results import TeachResult
 from ._runfolder import CsvLog, RunFolder, VideoOut
+from ._world import SimWorld
 
-__all__ = ["TeachOptions", "TeachError", "run_teach", "estimate_camera_pose", "planar_pose", "reference_from_scene"]
+__all__ = [
+    "CONVERGED_RULES",
+    "LOG_COLUMNS",
+    "TeachOptions",
+    "default_features",
+    "estimate_camera_pose",
+    "reference_from_scene",
+    "run_teach",
+    "servo_config_for",
+]
 
 LOG_COLUMNS = [
     "step",
@@ -71,6 +75,7 @@ LOG_COLUMNS = [
     "margin",
     "n_features",
     "status",
+    "stop_rule",
     "error_norm",
     "saturation",
     "x_ref",
@@ -79,26 +84,17 @@ LOG_COLUMNS = [
 ]
 
 
-#: weight of a PnP pose estimate against odometry, per frame (a complementary filter)
-LOCALIZATION_GAIN = 0.2
-LOCALIZATION_GATE_M, LOCALIZATION_GATE_RAD = 0.15, math.radians(8.0)  # innovation gate vs odometry
-LOCALIZATION_FULL_RANGE_M = 1.2  # full gain within this range of the target frame's origin, (r0/r)^2 beyond
-#: replan from the corrected pose once the target has been seen for this many frames after at
-#: least REPLAN_MIN_BLIND frames without it (the odometry drift is then corrected, and the MPC
-#: alone could not remove a lateral offset near the end of the path)
-REPLAN_AFTER_SEEN, REPLAN_MIN_BLIND, REPLAN_MIN_DIST = 8, 10, 0.25
-#: hand off past the pre-goal once the (estimated) robot is on the goal's line, or at the path's end
-HANDOFF_LATERAL_M, HANDOFF_HEADING_RAD = 0.003, math.radians(0.6)
-
-
-class TeachError(RuntimeError):
-    """The run itself failed (not bad input): e.g. the handoff criterion was never met."""
-
-
-@dataclass(eq=False)
+@dataclass(frozen=True, eq=False)
 class TeachOptions:
+    """Options of :func:`run_teach` (the CLI's ``vservo teach`` flags).
+
+    Outputs are off unless asked: ``out`` (a run folder: log.csv, summary.json, config.toml,
+    plots with ``plots``, video.mp4 with ``video``, frames with ``save_frames``); without ``out``
+    nothing is written, so a sweep can call :func:`run_teach` hundreds of times in one process.
+    """
+
     scene: Scene
-    out: Path
+    out: Path | None = None
     start: tuple | None = None
     reference_image: np.ndarray | None = None  # RGB uint8; None: rendered at the scene goal
     scheme: str = "ibvs"
@@ -108,17 +104,12 @@ class TeachOptions:
     odometry_noise: float = 0.01  # relative std of v and omega increments
     seed: int = 0
     save_frames: bool = False
-    video: bool = True
-    plots: bool = True
+    video: bool = False
+    plots: bool = False
     max_servo_steps: int = 600
     max_handoff_wait: int = 60
-    progress: bool = True
+    progress: bool = False
     servo_overrides: dict = field(default_factory=dict)
-
-
-def planar_pose(wTr) -> tuple[float, float, float]:
-    """(x, y, phi) of a robot pose ``wTr`` (its x axis projected on the ground)."""
-    return float(wTr[0, 3]), float(wTr[1, 3]), math.atan2(wTr[1, 0], wTr[0, 0])
 
 
 def default_features(scene: Scene) -> str:
@@ -248,41 +239,51 @@ def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) 
 
 
 # --------------------------------------------------------------------------- the run
-def approach_path(q_start, pregoal, goal, step: float = 0.01):
-    """Start -> pre-goal (quintic Hermite, headings matched) then straight on to the goal.
-
-    The straight end lets the MPC settle on the goal's line before the handoff at the
-    pre-goal: a unicycle cannot remove a lateral offset once it stands still. Both pieces are
-    sampled every ``step`` m and joined by one C² interpolating spline.
-    """
-    from vservo.control import SplinePath
-
-    curve = path_between_poses(q_start, pregoal)
-    n = max(int(curve.length / step), 8)
-    u = np.linspace(curve.u_min, curve.u_max, n + 1)
-    pts = curve.position(u)
-    d = math.hypot(goal[0] - pregoal[0], goal[1] - pregoal[1])
-    if d > step:
-        s = np.arange(step, d + 1e-9, step)
-        line = np.column_stack([pregoal[0] + s * math.cos(goal[2]), pregoal[1] + s * math.sin(goal[2])])
-        pts = np.vstack([pts, line])
-    keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-6])
-    return SplinePath(pts[keep])
+def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overrides: dict | None = None) -> ServoConfig:
+    """The servo configuration of a teach run: the scene's robot and camera mount."""
+    return ServoConfig.defaults_for(scheme, features, dt=dt, robot=scene.robot, **(overrides or {}))
 
 
 class _Interrupted(Exception):
     pass
 
 
-def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overrides: dict | None = None) -> ServoConfig:
-    """The servo configuration of a teach run: the scene's robot and camera mount."""
-    return ServoConfig.defaults_for(scheme, features, dt=dt, robot=scene.robot, **(overrides or {}))
+class _Outputs:
+    """The run folder's writers, or nothing at all (no ``out``)."""
+
+    def __init__(self, opt: TeachOptions, dt: float):
+        self.run = RunFolder(opt.out) if opt.out is not None else None
+        run = self.run
+        self.log = CsvLog(run.file("log.csv", "log") if run else None, LOG_COLUMNS)
+        self.flog = CsvLog(run.file("features.csv", "features_log") if run else None, FEATURE_LOG_COLUMNS)
+        self.video = VideoOut(run.file("video.mp4", "video"), 1.0 / dt) if (run and opt.video) else None
+        self.frames_dir = None
+        if run and opt.save_frames:
+            self.frames_dir = run.path / "frames"
+            self.frames_dir.mkdir(exist_ok=True)
+            run.outputs["frames"] = str(self.frames_dir)
+
+    def close(self) -> None:
+        self.log.close()
+        self.flog.close()
+        if self.video is not None:
+            self.video.close()
 
 
-def run_teach(opt: TeachOptions) -> dict:
-    """Run approach + servo; write the run folder; return the summary (see CLI.md ``teach``)."""
+FEATURE_LOG_COLUMNS = ["step", "t", "id", "u", "v", "valid", "u_ref", "v_ref"]
+
+
+def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
+    """Teach by showing in a rendered scene: reference, approach, handoff, servo.
+
+    ``run_teach(TeachOptions(scene=..., seed=3))`` or ``run_teach(scene=..., seed=3)`` (keywords
+    override the options' fields). Returns a :class:`TeachResult` (``to_dict()`` is summary.json).
+    Bad input (a start off the ground, a reference that does not fit) raises ``ValueError``
+    before anything is written.
+    """
     from tqdm import tqdm
 
+    opt = TeachOptions(**kw) if opt is None else (replace(opt, **kw) if kw else opt)
     t_start = time.perf_counter()
     scene = opt.scene
     camera = scene.camera
@@ -291,7 +292,6 @@ def run_teach(opt: TeachOptions) -> dict:
     features = opt.features or default_features(scene)
     cfg = servo_config_for(scene, opt.scheme, features, opt.dt, opt.servo_overrides)
     rng = np.random.default_rng(opt.seed)
-    run = RunFolder(opt.out)
 
     # ---------------------------------------------------------------- reference
     if opt.reference_image is None:
@@ -308,66 +308,48 @@ def run_teach(opt: TeachOptions) -> dict:
     reference, wTcd, how = reference_from_scene(ref_rgb, camera, scene, cfg)
     rTc = scene.rig.rTc
     goal = planar_pose(wTcd @ inv_T(rTc))
-    cv2.imwrite(str(run.file("reference.png", "reference")), cv2.cvtColor(ref_rgb, cv2.COLOR_RGB2BGR))
     pregoal = (goal[0] - opt.standoff * math.cos(goal[2]), goal[1] - opt.standoff * math.sin(goal[2]), goal[2])
+    gt = goal_true or goal
 
-    config = {
-        "run": {
-            "scene": scene.name,
-            "scene_source": scene.source,
-            "start": list(start),
-            "start_deg": [start[0], start[1], math.degrees(start[2])],
-            "scheme": opt.scheme,
-            "features": features,
-            "seed": opt.seed,
-            "standoff": opt.standoff,
-            "odometry_noise": opt.odometry_noise,
-            "reference": "reference.png",
-            "goal_estimated": list(goal),
-            "goal_from": how,
-        },
-        "camera": camera.to_dict(),
-        "servo": cfg.to_dict(),
-        "model": reference.model.to_dict(),
-    }
-    run.write_toml("config.toml", config, "config")
-    logf = CsvLog(run.file("log.csv", "log"), LOG_COLUMNS)
-    video = VideoOut(run.file("video.mp4", "video"), 1.0 / opt.dt) if opt.video else None
-    flog = CsvLog(run.file("features.csv", "features_log"), ["step", "t", "id", "u", "v", "valid", "u_ref", "v_ref"])
-    frames_dir = None
-    if opt.save_frames:
-        frames_dir = run.path / "frames"
-        frames_dir.mkdir(exist_ok=True)
-        run.outputs["frames"] = str(frames_dir)
-
-    summary = {
-        "converged": False,
-        "interrupted": False,
+    outs = _Outputs(opt, opt.dt)
+    run = outs.run
+    if run is not None:
+        cv2.imwrite(str(run.file("reference.png", "reference")), cv2.cvtColor(ref_rgb, cv2.COLOR_RGB2BGR))
+        config = {
+            "run": {
+                "scene": scene.name,
+                "scene_source": scene.source,
+                "start": list(start),
+                "start_deg": [start[0], start[1], math.degrees(start[2])],
+                "scheme": opt.scheme,
+                "features": features,
+                "seed": opt.seed,
+                "standoff": opt.standoff,
+                "odometry_noise": opt.odometry_noise,
+                "reference": "reference.png",
+                "goal_estimated": list(goal),
+                "goal_from": how,
+            },
+            "camera": camera.to_dict(),
+            "servo": cfg.to_dict(),
+            "model": reference.model.to_dict(),
+        }
+        run.write_toml("config.toml", config, "config")
+    head = {
         "scheme": opt.scheme,
         "features": features,
         "seed": opt.seed,
         "scene": scene.name,
-        "start": list(start),
-        "goal": list(goal_true or goal),
-        "goal_estimated": list(goal),
+        "start": tuple(start),
+        "goal": tuple(gt),
+        "goal_estimated": tuple(goal),
         "goal_from": how,
-        "phases": [],
-        "steps": 0,
-        "reason": "",
     }
-    old_handler = signal.getsignal(signal.SIGINT)
+    if run is not None:  # written at the start as running, replaced at the end
+        run.write_summary({**head, "status": "running", "converged": False, "stop_rule": "", "steps": 0})
 
-    def on_sigint(signum, frame):
-        raise _Interrupted()
-
-    with contextlib.suppress(ValueError):  # not the main thread
-        signal.signal(signal.SIGINT, on_sigint)
-
-    q_true = np.array(start, float)
-    q_est = q_true.copy()
-    step = 0
-    t = 0.0
-    # disable=None: tqdm stays quiet when stderr is not a terminal (CI logs, pipes)
+    world = SimWorld(scene, start, opt.dt, opt.odometry_noise, rng)
+    q_est = np.array(start, float)
     bar = tqdm(
         total=None,
         disable=True if not opt.progress else None,
@@ -376,228 +358,152 @@ def run_teach(opt: TeachOptions) -> dict:
         dynamic_ncols=True,
         mininterval=0.25,
     )
-    last = {}
-    planned = None
-    try:
-        # ------------------------------------------------------------ approach
-        t0_phase, step0 = t, step
-        rb = scene.robot
+    matchers: dict = {}
+    localizer = Localizer(lambda img, pred: estimate_camera_pose(img, camera, scene, matchers, pred), rTc)
+    step_no = [0]
 
-        def plan(q_from, v_start):
-            path = approach_path(q_from, pregoal, goal)
-            profile = velocity_profile(
-                path,
-                at_max=rb.a_max,
-                ar_max=rb.ar_max,
-                v_max=rb.v_max,
-                wheel=rb,
-                v_start=min(max(v_start, 0.0), 0.9 * rb.v_max),
-                v_end=0.0,
-            )
-            traj = profile.trajectory(opt.dt)
-            # the handoff may happen once the reference has passed the pre-goal (standoff from the goal)
-            d_goal = np.hypot(traj.x - goal[0], traj.y - goal[1])
-            past = np.flatnonzero(d_goal <= opt.standoff + 1e-9)
-            k_pre = int(past[0]) if len(past) else len(traj.t) - 1
-            return path, profile, traj, MPCTracker(traj), k_pre
+    def record_approach(frame, v, w, q_e, res, scale, ref_xy, localized):
+        _log_row(outs.log, step_no[0], frame.t, "approach", world.q, q_e, v, w, res, scale, *ref_xy, localized)
+        if outs.video is not None:
+            bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
+            outs.video.write(annotate(bgr, lines=[f"approach  step {step_no[0]}", fmt_cmd(v, w)]))
+        step_no[0] += 1
+        bar.set_description("approach")
+        bar.update(1)
 
-        path, profile, traj, tracker, k_pre = plan(start, 0.0)
-        planned = np.column_stack([traj.x, traj.y])
-        planned_all = [planned]
-        summary["planned_time_s"] = float(profile.traversal_time)
-        summary["path_length_m"] = float(path.length)
-        handoff_state = None
-        matchers = {}
-        k, waited, unseen, seen, replans, last_blind = 0, 0, 0, 0, 0, 0
-        v = 0.0
-        while True:
-            n_traj = len(traj.t)
-            wTc = scene.rig.wTc(q_true)
-            frame = render(scene, wTc, camera, depth=False)
-            wTc_est, _, reproj = estimate_camera_pose(frame.rgb, camera, scene, matchers, scene.rig.wTc(q_est))
-            localized = False
-            if wTc_est is not None and reproj < 1.0:
-                q_meas = np.array(planar_pose(wTc_est @ inv_T(rTc)))
-                d = q_meas - q_est
-                d[2] = wrap_angle(d[2])
-                # plausible (camera height as mounted) and consistent with odometry (gate)
-                if (
-                    abs(wTc_est[2, 3] - rTc[2, 3]) < 0.05
-                    and math.hypot(d[0], d[1]) < LOCALIZATION_GATE_M
-                    and abs(d[2]) < LOCALIZATION_GATE_RAD
-                ):
-                    # a far target gives a poor pose (its error grows with the square of the range)
-                    rng_m = float(np.linalg.norm(inv_T(wTc_est)[:3, 3]))
-                    gain = LOCALIZATION_GAIN * min(1.0, (LOCALIZATION_FULL_RANGE_M / max(rng_m, 1e-3)) ** 2)
-                    q_est = q_est + gain * d
-                    localized = True
-            seen, unseen = (seen + 1, unseen) if localized else (0, unseen + 1)
-            # re-acquired the target after flying blind on odometry: replan from the corrected pose
-            if (
-                localized
-                and seen == REPLAN_AFTER_SEEN
-                and last_blind >= REPLAN_MIN_BLIND
-                and replans < 3
-                and math.hypot(pregoal[0] - q_est[0], pregoal[1] - q_est[1]) > REPLAN_MIN_DIST
-            ):
-                path, profile, traj, tracker, k_pre = plan(q_est, v)
-                planned_all.append(np.column_stack([traj.x, traj.y]))
-                replans += 1
-                k = 0
-                n_traj = len(traj.t)
-            if not localized:
-                last_blind = unseen
-            handoff = False
-            res = None
-            kk = min(k, n_traj - 1)
-            e_trk = tracking_error(q_est, (traj.x[kk], traj.y[kk], traj.phi[kk]))
-            lined_up = seen >= 5 and abs(e_trk[1]) < HANDOFF_LATERAL_M and abs(e_trk[2]) < HANDOFF_HEADING_RAD
-            if k >= k_pre and (lined_up or k >= n_traj - 1):
-                res, _ = servo_step(frame.rgb, t, reference, cfg, StepState())
-                # NaN margin: not defined for the law (posture PBVS) - only a known bad margin blocks
-                handoff = res.status == "ok" and not res.margin <= 0
-                waited += k >= n_traj - 1
-            if handoff:
-                handoff_state = res
-                break
-            if waited > opt.max_handoff_wait:
-                break
-            if k < n_traj - 1:
-                v, w = tracker.command(kk, q_est)
-                (v, w), scale = rb.saturate([v, w])
-            else:  # the profile is done: wait (standing) for the handoff criterion
-                v, w, scale = 0.0, 0.0, 1.0
-            _log_row(logf, step, t, "approach", q_true, q_est, v, w, res, scale, traj.x[kk], traj.y[kk], localized)
-            if video is not None:
-                video.write(annotate(frame.bgr, lines=[f"approach  step {step}", fmt_cmd(v, w)]))
-            q_true = _unicycle(q_true, v, w, opt.dt)
-            nv = 1 + opt.odometry_noise * rng.standard_normal(2)
-            q_est = _unicycle(q_est, v * nv[0], w * nv[1], opt.dt)
-            step += 1
-            k += 1
-            t += opt.dt
-            bar.set_description(f"approach {k}/{n_traj}")
-            bar.update(1)
-        planned = np.vstack(planned_all)
-        np.savetxt(run.file("planned_path.csv", "planned_path"), planned, delimiter=",", header="x,y", comments="")
-        summary["phases"].append(
-            {"name": "approach", "steps": step - step0, "time_s": t - t0_phase, "replans": replans}
+    servo_q_est = q_est  # replaced by the approach's estimate
+
+    def record_servo(frame, status, res, detail):
+        j = step_no[0] - servo_start[0]
+        bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
+        if outs.frames_dir is not None:
+            cv2.imwrite(str(outs.frames_dir / f"frame_{j:06d}.png"), bgr)
+        rm, m = reference.measurement, res.measurement
+        outs.flog.write_many(
+            [
+                {
+                    "step": step_no[0],
+                    "t": frame.t,
+                    "id": fid,
+                    "u": m.uv_px[i, 0],
+                    "v": m.uv_px[i, 1],
+                    "valid": bool(m.valid[i]),
+                    "u_ref": rm.uv_px[i, 0],
+                    "v_ref": rm.uv_px[i, 1],
+                }
+                for i, fid in enumerate(m.ids[:200])
+            ]
         )
-        if handoff_state is None:
-            summary["reason"] = "handoff criterion not met (features not all seen with a positive margin)"
-            raise TeachError(summary["reason"])
-        summary["handoff"] = {
-            "step": step,
-            "t": t,
-            "margin": handoff_state.margin,
-            "feature_error_px": handoff_state.feature_error_px,
-            "criterion": "all reference features seen and matched, stability margin > 0",
-        }
-        # ------------------------------------------------------------ servo
-        t0_phase, step0 = t, step
-        state = StepState()
-        reason = "time-out"
-        for j in range(opt.max_servo_steps):
-            wTc = scene.rig.wTc(q_true)
-            frame = render(scene, wTc, camera, depth=False)
-            if frames_dir is not None:
-                cv2.imwrite(str(frames_dir / f"frame_{j:06d}.png"), frame.bgr)
-            res, state = servo_step(frame.rgb, t, reference, cfg, state)
-            last = {"res": res}
-            rm, m = reference.measurement, res.measurement
-            flog.write_many(
-                [
-                    {
-                        "step": step,
-                        "t": t,
-                        "id": fid,
-                        "u": m.uv_px[i, 0],
-                        "v": m.uv_px[i, 1],
-                        "valid": bool(m.valid[i]),
-                        "u_ref": rm.uv_px[i, 0],
-                        "v_ref": rm.uv_px[i, 1],
-                    }
-                    for i, fid in enumerate(m.ids[:200])
-                ]
-            )
-            _log_row(
-                logf, step, t, "servo", q_true, q_est, res.v, res.omega, res, res.saturation, math.nan, math.nan, False
-            )
-            if video is not None:
-                video.write(
-                    annotate(
-                        frame.bgr,
-                        measurement=res.measurement,
-                        reference=reference.measurement,
-                        predicted_uv_px=res.predicted_uv_px,
-                        status=res.status,
-                        lines=[
-                            f"servo {opt.scheme}/{features}  step {j}",
-                            f"error {res.feature_error_px:.2f} px  margin {res.margin:.2f}",
-                            fmt_cmd(res.v, res.omega),
-                        ],
-                    )
+        _log_row(
+            outs.log, step_no[0], frame.t, "servo", world.q, servo_q_est, res.v, res.omega, res, res.saturation,
+            math.nan, math.nan, False,
+        )  # fmt: skip
+        if outs.video is not None:
+            outs.video.write(
+                annotate(
+                    bgr,
+                    measurement=res.measurement,
+                    reference=reference.measurement,
+                    predicted_uv_px=res.predicted_uv_px,
+                    status=res.status,
+                    lines=[
+                        f"servo {opt.scheme}/{features}  step {j}",
+                        f"error {res.feature_error_px:.2f} px  margin {res.margin:.2f}",
+                        fmt_cmd(res.v, res.omega),
+                    ],
                 )
-            bar.set_description(f"servo err {res.feature_error_px:.2f}px")
-            bar.update(1)
-            if res.converged:
-                reason = "converged"
-                step += 1
-                t += opt.dt
-                break
-            if res.status == "stop":
-                reason = "safe stop: features lost beyond the hold policy"
-                step += 1
-                t += opt.dt
-                break
-            q_true = _unicycle(q_true, res.v, res.omega, opt.dt)
-            q_est = _unicycle(q_est, res.v, res.omega, opt.dt)
-            step += 1
-            t += opt.dt
-        summary["phases"].append({"name": "servo", "steps": step - step0, "time_s": t - t0_phase})
-        summary["converged"] = reason == "converged"
-        summary["reason"] = reason
+            )
+        step_no[0] += 1
+        bar.set_description(f"servo err {res.feature_error_px:.2f}px")
+        bar.update(1)
+
+    servo_start = [0]
+    phases: list[dict] = []
+    stop_rule, reason, interrupted = "", "", False
+    handoff_info = None
+    planned = None
+    approach = None
+    last = None
+    old_handler = signal.getsignal(signal.SIGINT)
+
+    def on_sigint(signum, frame):
+        raise _Interrupted()
+
+    with contextlib.suppress(ValueError):  # not the main thread
+        signal.signal(signal.SIGINT, on_sigint)
+    try:
+        approach, q_est = approach_phase(
+            world, scene.robot, localizer, reference, cfg, q_est, goal, pregoal, opt.standoff,
+            opt.max_handoff_wait, record_approach,
+        )  # fmt: skip
+        planned = approach.planned
+        phases.append(approach.to_dict())
+        handoff_info = approach.handoff.to_dict() if approach.handoff is not None else None
+        if handoff_info is not None:
+            handoff_info.update(step=step_no[0], t=world.clock())
+        if approach.stop_rule:
+            stop_rule, reason = approach.stop_rule, approach.reason
+        else:
+            servo_start[0] = step_no[0]
+            servo_q_est = q_est
+            servo = servo_phase(
+                world, reference, cfg, record_servo, first=approach.frame, max_steps=opt.max_servo_steps, q_est=q_est
+            )
+            last = servo.last
+            phases.append(servo.to_dict())
+            stop_rule, reason = servo.stop_rule, servo.reason
     except _Interrupted:
-        summary["interrupted"] = True
-        summary["reason"] = "interrupted (SIGINT)"
+        interrupted, stop_rule, reason = True, "interrupted", "interrupted (SIGINT)"
+        if approach is None:
+            phases.append({"name": "approach", "steps": step_no[0], "time_s": world.clock()})
+        elif len(phases) < 2 and not approach.stop_rule:
+            n = step_no[0] - servo_start[0]
+            phases.append({"name": "servo", "steps": n, "time_s": n * opt.dt})
     finally:
         with contextlib.suppress(ValueError):
             signal.signal(signal.SIGINT, old_handler)
         bar.close()
-        logf.close()
-        flog.close()
-        if video is not None:
-            video.close()
-        gt = goal_true or goal
-        res = last.get("res")
-        summary.update(
-            {
-                "steps": logf.rows,
-                "time_s": t,
-                "wall_time_s": time.perf_counter() - t_start,
-                "final_pose": list(q_true),
-                "final_position_error_m": float(math.hypot(q_true[0] - gt[0], q_true[1] - gt[1])),
-                "final_heading_error_deg": float(abs(math.degrees(wrap_angle(q_true[2] - gt[2])))),
-                "final_feature_error_px": float(res.feature_error_px) if res is not None else math.nan,
-                "final_margin": float(res.margin) if res is not None else math.nan,
-            }
-        )
-        if opt.plots:
-            try:
-                from ._plots import teach_plots
+        outs.close()
+    q_true = world.truth()
+    if run is not None and planned is not None:
+        np.savetxt(run.file("planned_path.csv", "planned_path"), planned, delimiter=",", header="x,y", comments="")
+    plot_error = None
+    if run is not None and opt.plots:
+        try:
+            from ._plots import teach_plots
 
-                run.outputs.update(teach_plots(run.path, reference, planned, scene))
-            except Exception as exc:  # plots must not hide the run's result
-                summary["plot_error"] = f"{type(exc).__name__}: {exc}"
-        run.write_summary(summary)
-    return summary
+            run.outputs.update(teach_plots(run.path, reference, planned, scene))
+        except Exception as exc:  # plots must not hide the run's result
+            plot_error = f"{type(exc).__name__}: {exc}"
+    steps = outs.log.rows
+    result = TeachResult(
+        converged=stop_rule in CONVERGED_RULES,
+        stop_rule=stop_rule,
+        steps=steps,
+        time_s=steps * opt.dt,
+        final_feature_error_px=float(last.feature_error_px) if last is not None else math.nan,
+        final_position_error_m=float(math.hypot(q_true[0] - gt[0], q_true[1] - gt[1])),
+        final_heading_error_deg=float(abs(math.degrees(wrap_angle(q_true[2] - gt[2])))),
+        phases=tuple(phases),
+        reason=reason,
+        interrupted=interrupted,
+        final_pose=tuple(float(x) for x in q_true),
+        final_margin=float(last.margin) if last is not None else math.nan,
+        handoff=handoff_info,
+        planned_time_s=approach.planned_time_s if approach is not None else math.nan,
+        path_length_m=approach.path_length_m if approach is not None else math.nan,
+        wall_time_s=time.perf_counter() - t_start,
+        plot_error=plot_error,
+        **head,
+    )
+    if run is not None:
+        d = run.write_summary(result.to_dict())
+        result = replace(result, outputs=d["outputs"])
+    return result
 
 
-def _unicycle(q, v, w, dt):
-    """Exact arc integration of the unicycle over ``dt`` (heading wrapped)."""
-    out = np.array(unicycle_step(q, v, w, dt, "exact"), float)
-    out[2] = wrap_angle(out[2])
-    return out
+#: the stop rules that count as converged
+CONVERGED_RULES = ("feature_threshold", "settled", "pose_threshold")
 
 
 def _log_row(logf, step, t, phase, q, q_est, v, w, res, scale, xr, yr, localized):
@@ -618,6 +524,7 @@ def _log_row(logf, step, t, phase, q, q_est, v, w, res, scale, xr, yr, localized
             "margin": res.margin if res is not None else math.nan,
             "n_features": res.n_features if res is not None else 0,
             "status": res.status if res is not None else "",
+            "stop_rule": res.stop_rule if res is not None else "",
             "error_norm": res.error_norm if res is not None else math.nan,
             "saturation": scale,
             "x_ref": xr,

@@ -21,7 +21,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ._teach import TeachError, run_teach
+    from ._teach import run_teach
     from .cmd_teach import options_from_args, report
 
     out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
@@ -41,12 +41,7 @@ def run(args) -> int:
         json=args.json,
     )
     opt = options_from_args(ns, out)
-    try:
-        summary = run_teach(opt)
-    except TeachError:
-        import json
-
-        summary = json.loads((out / "summary.json").read_text())
+    summary = run_teach(opt).to_dict()
     code = report(summary, args.json)
     if not args.json:
         outs = summary["outputs"]

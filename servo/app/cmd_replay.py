@@ -66,7 +66,7 @@ def run(args) -> int:
         progress=not args.json,
         max_frames=args.max_frames,
     )
-    summary = run_replay(opt)
+    summary = run_replay(opt).to_dict()
     if args.json:
         emit_json(summary)
     else:

@@ -71,6 +71,7 @@ def options_from_args(args, out: Path):
         seed=args.seed,
         save_frames=args.save_frames,
         video=not args.no_video,
+        plots=True,
         max_servo_steps=args.max_steps,
         progress=not args.json,
     )
@@ -80,7 +81,11 @@ def report(summary: dict, as_json: bool) -> int:
     if as_json:
         emit_json(summary)
     else:
-        state = "converged" if summary["converged"] else f"did not converge ({summary.get('reason', '')})"
+        state = (
+            f"converged ({summary.get('stop_rule', '')})"
+            if summary["converged"]
+            else f"did not converge ({summary.get('reason', '')})"
+        )
 
         def num(key, fmt, scale=1.0):
             v = summary.get(key)
@@ -99,13 +104,7 @@ def report(summary: dict, as_json: bool) -> int:
 
 
 def run(args) -> int:
-    from ._teach import TeachError, run_teach
+    from ._teach import run_teach
 
     opt = options_from_args(args, Path(args.out))
-    try:
-        summary = run_teach(opt)
-    except TeachError:
-        import json
-
-        summary = json.loads((Path(args.out) / "summary.json").read_text())
-    return report(summary, args.json)
+    return report(run_teach(opt).to_dict(), args.json)

@@ -31,7 +31,7 @@ def _vservo(*args, timeout=600):
 
 def _run(scene, scheme, features, start, out):
     from vservo.scenes import load_scene
-    from vservo.servo.app._teach import TeachOptions, run_teach
+    from vservo.servo.app import TeachOptions, run_teach
 
     opt = TeachOptions(
         scene=load_scene(scene),
@@ -51,12 +51,12 @@ def _run(scene, scheme, features, start, out):
 def test_scenario_converges(tmp_path, name, scene, scheme, features, k):
     start = STARTS[scene][k]
     s = _run(scene, scheme, features, start, tmp_path)
-    assert s["converged"], s["reason"]
-    assert s["final_position_error_m"] <= LIMITS["position_m"]
-    assert s["final_heading_error_deg"] <= LIMITS["heading_deg"]
-    assert s["final_feature_error_px"] <= LIMITS["feature_px"]
+    assert s.converged, s.reason
+    assert s.final_position_error_m <= LIMITS["position_m"]
+    assert s.final_heading_error_deg <= LIMITS["heading_deg"]
+    assert s.final_feature_error_px <= LIMITS["feature_px"]
     # the handoff happened on the stated criterion
-    m = s["handoff"]["margin"]
+    m = s.handoff["margin"]
     assert m > 0 if scheme != "pbvs" else (m > 0 or math.isnan(m))  # posture PBVS has no margin
 
 
@@ -101,7 +101,7 @@ def test_teach_cli_json_and_run_folder(demo_run):
     ):
         assert key in s["outputs"], key
     # log.csv: a row per step, with the contract's columns
-    from vservo.servo.app._runfolder import read_log
+    from vservo.servo.app._runfolder import read_log  # noqa: PLC2701 (the log reader of run folders)
 
     log = read_log(out / "log.csv")
     for col in ("step", "t", "phase", "x", "y", "phi", "v", "omega", "feature_error_px", "margin", "n_features"):
@@ -126,7 +126,7 @@ def test_teach_cli_json_and_run_folder(demo_run):
 def test_user_reference_from_another_pose(tmp_path):
     """A reference photo taken at some other pose: the goal is estimated from it (PnP on the tag)."""
     from vservo.scenes import load_scene, render
-    from vservo.servo.app._teach import TeachOptions, run_teach
+    from vservo.servo.app import TeachOptions, run_teach
 
     scene = load_scene("default")
     goal = (2.2, 0.05, math.radians(3.0))
@@ -134,11 +134,11 @@ def test_user_reference_from_another_pose(tmp_path):
     s = run_teach(
         TeachOptions(scene=scene, out=tmp_path, reference_image=ref, video=False, plots=False, progress=False)
     )
-    est = s["goal_estimated"]
+    est = s.goal_estimated
     assert abs(est[0] - goal[0]) < 0.005 and abs(est[1] - goal[1]) < 0.005 and abs(est[2] - goal[2]) < math.radians(0.5)
-    assert s["converged"]
+    assert s.converged
     # errors are reported against the estimated goal (the true one is unknown for a user's photo)
-    assert math.hypot(s["final_pose"][0] - goal[0], s["final_pose"][1] - goal[1]) < 0.01
+    assert math.hypot(s.final_pose[0] - goal[0], s.final_pose[1] - goal[1]) < 0.01
 
 
 def test_reference_without_the_target_is_bad_input(tmp_path):
@@ -209,7 +209,7 @@ def test_sigint_leaves_a_valid_log_and_summary(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    from vservo.servo.app._runfolder import read_log
+    from vservo.servo.app._runfolder import read_log  # noqa: PLC2701 (the log reader of run folders)
 
     rows = read_log(log)
     n = len(rows["step"])

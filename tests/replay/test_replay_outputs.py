@@ -135,7 +135,7 @@ def test_without_config_defaults_drive_towards_the_target(tmp_path, frames_dir, 
 
 
 def _interrupting(monkeypatch, exc, after):
-    import vservo.servo.app._replay as rp
+    import vservo.servo.app._loop as rp  # the loop calls the step
 
     real = rp.servo_step
     calls = {"n": 0}
@@ -150,7 +150,7 @@ def _interrupting(monkeypatch, exc, after):
 
 
 def test_interrupted_replay_keeps_rows_and_writes_summary(tmp_path, frames_dir, sample, monkeypatch):
-    from vservo.servo.app._replay import ReplayOptions, run_replay
+    from vservo.servo.app import ReplayOptions, run_replay
 
     _interrupting(monkeypatch, KeyboardInterrupt(), 5)
     out = tmp_path / "o"
@@ -166,7 +166,7 @@ def test_interrupted_replay_keeps_rows_and_writes_summary(tmp_path, frames_dir, 
             progress=False,
         )
     )
-    assert s["interrupted"] and s["frames"] == 5
+    assert s.interrupted and s.frames == 5 and s.stop_rule == "interrupted"
     assert len(read_rows(out / "log.csv")) == 5 and summary(out)["frames"] == 5
     cap = cv2.VideoCapture(str(out / "video.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 5  # the video is closed properly too
@@ -174,7 +174,7 @@ def test_interrupted_replay_keeps_rows_and_writes_summary(tmp_path, frames_dir, 
 
 
 def test_replay_dying_midway_keeps_the_rows_written(tmp_path, frames_dir, sample, monkeypatch):
-    from vservo.servo.app._replay import ReplayOptions, run_replay
+    from vservo.servo.app import ReplayOptions, run_replay
 
     _interrupting(monkeypatch, MemoryError("simulated"), 7)
     out = tmp_path / "o"
@@ -197,7 +197,7 @@ def test_replay_dying_midway_keeps_the_rows_written(tmp_path, frames_dir, sample
 
 
 def test_a_failing_step_is_logged_and_the_replay_goes_on(tmp_path, frames_dir, sample, monkeypatch):
-    from vservo.servo.app._replay import ReplayOptions, run_replay
+    from vservo.servo.app import ReplayOptions, run_replay
 
     _interrupting(monkeypatch, np.linalg.LinAlgError("SVD did not converge"), 10)
     out = tmp_path / "o"
@@ -215,7 +215,7 @@ def test_a_failing_step_is_logged_and_the_replay_goes_on(tmp_path, frames_dir, s
     )
     rows = read_rows(out / "log.csv")
     assert len(rows) == 12 and [r["status"] for r in rows[10:]] == ["lost", "lost"]
-    assert "SVD did not converge" in rows[10]["detail"] and s["frames_lost"] == 2
+    assert "SVD did not converge" in rows[10]["detail"] and s.frames_lost == 2
 
 
 def test_calibration_from_the_config_camera_table(tmp_path, frames_dir, sample, folder_replay):

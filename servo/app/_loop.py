@@ -1,0 +1,389 @@
+r"""THE run loop: approach -> handoff -> servo, against a :class:`~._world.World`.
+
+Each phase is one function; what is specific to the world (simulation, recording, live robot)
+is behind the World protocol, what is specific to a feature kind behind the kind's object.
+
+- :func:`approach_phase`: a quintic path from the start to a pre-goal pose (``standoff`` behind
+  the goal, on its heading) and on to the goal, the time-optimal velocity profile, tracked by
+  the closed-form MPC on a pose estimate: odometry corrected by the pose from known targets
+  (:class:`Localizer`) with a complementary filter; replanned once the target is re-acquired
+  after a blind stretch.
+- :func:`handoff`: THE handoff test (:data:`HANDOFF_CRITERION` says exactly what it checks; the
+  log records each checked value).
+- :func:`servo_phase`: :func:`~._pipeline.servo_step` on every frame until a stop rule, a
+  time-out or a safe stop (features lost beyond the hold policy).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vservo.control import MPCTracker, SplinePath, path_between_poses, tracking_error, velocity_profile, wTr_of
+from vservo.vision import Frame, inv_T, wrap_angle
+
+from ._pipeline import Reference, ServoConfig, StepResult, StepState, servo_step
+from ._world import World, _unicycle
+
+__all__ = [
+    "HANDOFF_CRITERION",
+    "HANDOFF_HEADING_RAD",
+    "HANDOFF_LATERAL_M",
+    "ApproachOutcome",
+    "HandoffCheck",
+    "Localizer",
+    "PhaseOutcome",
+    "approach_path",
+    "approach_phase",
+    "handoff",
+    "servo_phase",
+]
+
+#: weight of a pose estimate from known targets against odometry, per frame (a complementary filter)
+LOCALIZATION_GAIN = 0.2
+LOCALIZATION_GATE_M, LOCALIZATION_GATE_RAD = 0.15, math.radians(8.0)  # innovation gate vs odometry
+LOCALIZATION_FULL_RANGE_M = 1.2  # full gain within this range of the target frame's origin, (r0/r)^2 beyond
+#: a pose estimate counts when its reprojection error is below this [px] and the camera height
+#: is within LOCALIZATION_HEIGHT_M of the mount's
+LOCALIZATION_REPROJ_PX, LOCALIZATION_HEIGHT_M = 1.0, 0.05
+#: replan from the corrected pose once the target has been seen for this many frames after at
+#: least REPLAN_MIN_BLIND frames without it (the odometry drift is then corrected, and the MPC
+#: alone could not remove a lateral offset near the end of the path); at most REPLAN_MAX times
+REPLAN_AFTER_SEEN, REPLAN_MIN_BLIND, REPLAN_MIN_DIST, REPLAN_MAX = 8, 10, 0.25, 3
+#: hand off past the pre-goal once the estimated robot is on the goal's line (within these of
+#: the reference path), or at the path's end
+HANDOFF_LATERAL_M, HANDOFF_HEADING_RAD = 0.003, math.radians(0.6)
+#: the target must have been localized in this many consecutive frames to count as lined up
+HANDOFF_SEEN_FRAMES = 5
+HANDOFF_CRITERION = (
+    "past the pre-goal, and either lined up (estimated lateral error < 3 mm and heading error < 0.6 deg "
+    "from the reference path, known target localized in the last 5 frames) or at the path's end; "
+    "then every reference feature seen and matched (step status ok) with a stability margin > 0 "
+    "(or undefined: posture PBVS)"
+)
+
+
+@dataclass(frozen=True, eq=False)
+class HandoffCheck:
+    """What :func:`handoff` checked, value by value (logged in summary.json as ``handoff``)."""
+
+    ready: bool
+    past_pregoal: bool
+    lined_up: bool
+    at_path_end: bool
+    lateral_m: float
+    heading_rad: float
+    seen_frames: int
+    status: str = ""
+    margin: float = math.nan
+    feature_error_px: float = math.nan
+
+    def to_dict(self) -> dict:
+        return {
+            "ready": self.ready,
+            "past_pregoal": self.past_pregoal,
+            "lined_up": self.lined_up,
+            "at_path_end": self.at_path_end,
+            "lateral_m": self.lateral_m,
+            "heading_rad": self.heading_rad,
+            "seen_frames": self.seen_frames,
+            "status": self.status,
+            "margin": self.margin,
+            "feature_error_px": self.feature_error_px,
+            "criterion": HANDOFF_CRITERION,
+        }
+
+
+def handoff(k: int, k_pre: int, n_traj: int, seen: int, e_trk, step: Callable[[], StepResult]) -> HandoffCheck:
+    """THE handoff test (see :data:`HANDOFF_CRITERION`).
+
+    Parameters
+    ----------
+    k, k_pre, n_traj : int
+        Current index on the reference trajectory, the first index past the pre-goal, its length.
+    seen : int
+        Consecutive frames in which a known target was localized.
+    e_trk : (3,)
+        Tracking error of the estimated pose against the reference (along, lateral, heading).
+    step : callable
+        Runs the servo step on the current frame (only called when the path conditions hold).
+    """
+    lateral, heading = float(e_trk[1]), float(e_trk[2])
+    past = k >= k_pre
+    lined_up = seen >= HANDOFF_SEEN_FRAMES and abs(lateral) < HANDOFF_LATERAL_M and abs(heading) < HANDOFF_HEADING_RAD
+    at_end = k >= n_traj - 1
+    if not (past and (lined_up or at_end)):
+        return HandoffCheck(False, past, lined_up, at_end, lateral, heading, seen)
+    res = step()
+    # NaN margin: not defined for the law (posture PBVS) - only a known bad margin blocks
+    ready = res.status == "ok" and not res.margin <= 0
+    return HandoffCheck(
+        ready, past, lined_up, at_end, lateral, heading, seen, res.status, float(res.margin), res.feature_error_px
+    )
+
+
+class Localizer:
+    """Pose of the camera from the known targets in an image: ``wTc, how, reprojection [px]``.
+
+    A callable ``locate(image, wTc_pred) -> (wTc or None, how, reproj_px)`` (teach: the scene's
+    tags, dots and posters), and the mount ``rTc`` to turn a camera pose into a robot pose.
+    """
+
+    def __init__(self, locate: Callable, rTc: np.ndarray):
+        self.locate = locate
+        self.rTc = rTc
+
+    def correct(self, image, q_est: np.ndarray, wTr: Callable) -> tuple[np.ndarray, bool]:
+        """The complementary-filter update of ``q_est`` from one image: ``(q_est, localized)``."""
+        wTc_est, _, reproj = self.locate(image, wTr(q_est) @ self.rTc)
+        if wTc_est is None or not reproj < LOCALIZATION_REPROJ_PX:
+            return q_est, False
+        q_meas = np.array(planar_pose(wTc_est @ inv_T(self.rTc)))
+        d = q_meas - q_est
+        d[2] = wrap_angle(d[2])
+        # plausible (camera height as mounted) and consistent with odometry (gate)
+        if not (
+            abs(wTc_est[2, 3] - self.rTc[2, 3]) < LOCALIZATION_HEIGHT_M
+            and math.hypot(d[0], d[1]) < LOCALIZATION_GATE_M
+            and abs(d[2]) < LOCALIZATION_GATE_RAD
+        ):
+            return q_est, False
+        # a far target gives a poor pose (its error grows with the square of the range)
+        rng_m = float(np.linalg.norm(inv_T(wTc_est)[:3, 3]))
+        gain = LOCALIZATION_GAIN * min(1.0, (LOCALIZATION_FULL_RANGE_M / max(rng_m, 1e-3)) ** 2)
+        return q_est + gain * d, True
+
+
+def planar_pose(wTr) -> tuple[float, float, float]:
+    """(x, y, phi) of a robot pose ``wTr`` (its x axis projected on the ground)."""
+    return float(wTr[0, 3]), float(wTr[1, 3]), math.atan2(wTr[1, 0], wTr[0, 0])
+
+
+def approach_path(q_start, pregoal, goal, step: float = 0.01):
+    """Start -> pre-goal (quintic Hermite, headings matched) then straight on to the goal.
+
+    The straight end lets the MPC settle on the goal's line before the handoff at the
+    pre-goal: a unicycle cannot remove a lateral offset once it stands still. Both pieces are
+    sampled every ``step`` m and joined by one C² interpolating spline.
+    """
+    curve = path_between_poses(q_start, pregoal)
+    n = max(int(curve.length / step), 8)
+    u = np.linspace(curve.u_min, curve.u_max, n + 1)
+    pts = curve.position(u)
+    d = math.hypot(goal[0] - pregoal[0], goal[1] - pregoal[1])
+    if d > step:
+        s = np.arange(step, d + 1e-9, step)
+        line = np.column_stack([pregoal[0] + s * math.cos(goal[2]), pregoal[1] + s * math.sin(goal[2])])
+        pts = np.vstack([pts, line])
+    keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-6])
+    return SplinePath(pts[keep])
+
+
+@dataclass(eq=False)
+class PhaseOutcome:
+    """How a phase ended: ``steps``, ``time_s``, ``stop_rule`` (``""``: none), ``reason`` (words)."""
+
+    name: str
+    steps: int = 0
+    time_s: float = 0.0
+    stop_rule: str = ""
+    reason: str = ""
+    extra: dict = field(default_factory=dict)
+    last: StepResult | None = None
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "steps": self.steps, "time_s": self.time_s, **self.extra}
+
+
+@dataclass(eq=False)
+class ApproachOutcome(PhaseOutcome):
+    """The approach's outcome plus the handoff (its check and the frame it was made on)."""
+
+    handoff: HandoffCheck | None = None
+    frame: Frame | None = None
+    planned: np.ndarray | None = None
+    planned_time_s: float = math.nan
+    path_length_m: float = math.nan
+
+
+def approach_phase(
+    world: World,
+    robot,
+    localizer: Localizer,
+    reference: Reference,
+    cfg: ServoConfig,
+    q_est: np.ndarray,
+    goal,
+    pregoal,
+    standoff: float,
+    max_handoff_wait: int,
+    record: Callable,
+) -> tuple[ApproachOutcome, np.ndarray]:
+    """Drive to the pre-goal on the planned, profiled path; returns ``(outcome, q_est)``.
+
+    ``record(frame, v, omega, q_est, result or None, saturation, ref_xy, localized)`` is called
+    once per step (before the command is sent).
+    """
+    dt = world.dt
+    t0 = world.clock()
+
+    def plan(q_from, v_start):
+        path = approach_path(q_from, pregoal, goal)
+        profile = velocity_profile(
+            path,
+            at_max=robot.a_max,
+            ar_max=robot.ar_max,
+            v_max=robot.v_max,
+            wheel=robot,
+            v_start=min(max(v_start, 0.0), 0.9 * robot.v_max),
+            v_end=0.0,
+        )
+        traj = profile.trajectory(dt)
+        # the handoff may happen once the reference has passed the pre-goal (standoff from the goal)
+        d_goal = np.hypot(traj.x - goal[0], traj.y - goal[1])
+        past = np.flatnonzero(d_goal <= standoff + 1e-9)
+        k_pre = int(past[0]) if len(past) else len(traj.t) - 1
+        return path, profile, traj, MPCTracker(traj), k_pre
+
+    path, profile, traj, tracker, k_pre = plan(q_est, 0.0)
+    planned_all = [np.column_stack([traj.x, traj.y])]
+    out = ApproachOutcome("approach", planned_time_s=float(profile.traversal_time), path_length_m=float(path.length))
+    k, waited, unseen, seen, replans, last_blind, steps = 0, 0, 0, 0, 0, 0, 0
+    v = 0.0
+    while True:
+        n_traj = len(traj.t)
+        frame = world.frame()
+        assert frame is not None and frame.image is not None  # a simulated or live camera
+        q_est, localized = localizer.correct(frame.image, q_est, wTr_of)
+        seen, unseen = (seen + 1, unseen) if localized else (0, unseen + 1)
+        # re-acquired the target after flying blind on odometry: replan from the corrected pose
+        if (
+            localized
+            and seen == REPLAN_AFTER_SEEN
+            and last_blind >= REPLAN_MIN_BLIND
+            and replans < REPLAN_MAX
+            and math.hypot(pregoal[0] - q_est[0], pregoal[1] - q_est[1]) > REPLAN_MIN_DIST
+        ):
+            path, profile, traj, tracker, k_pre = plan(q_est, v)
+            planned_all.append(np.column_stack([traj.x, traj.y]))
+            replans += 1
+            k = 0
+            n_traj = len(traj.t)
+        if not localized:
+            last_blind = unseen
+        kk = min(k, n_traj - 1)
+        e_trk = tracking_error(q_est, (traj.x[kk], traj.y[kk], traj.phi[kk]))
+        res_box: list[StepResult] = []
+
+        def step_now(fr=frame, box=res_box):
+            res, _ = servo_step(fr.image, fr.t, reference, cfg, StepState())
+            box.append(res)
+            return res
+
+        check = handoff(k, k_pre, n_traj, seen, e_trk, step_now)
+        res = res_box[0] if res_box else None
+        waited += check.at_path_end and check.past_pregoal and (check.lined_up or check.at_path_end)
+        if check.ready:
+            out.handoff, out.frame = check, frame
+            break
+        if waited > max_handoff_wait:
+            out.handoff = check
+            out.stop_rule = "timeout"
+            out.reason = (
+                f"handoff criterion not met within {max_handoff_wait} steps at the path's end ({HANDOFF_CRITERION})"
+            )
+            break
+        if k < n_traj - 1:
+            v, w = tracker.command(kk, q_est)
+            (v, w), scale = robot.saturate([v, w])
+        else:  # the profile is done: wait (standing) for the handoff criterion
+            v, w, scale = 0.0, 0.0, 1.0
+        record(frame, v, w, q_est, res, scale, (traj.x[kk], traj.y[kk]), localized)
+        world.send(v, w)
+        q_est = _integrate_odometry(world, q_est, v, w)
+        steps += 1
+        k += 1
+    out.steps, out.time_s = steps, world.clock() - t0
+    out.extra = {"replans": replans}
+    out.planned = np.vstack(planned_all)
+    return out, q_est
+
+
+def _integrate_odometry(world: World, q_est, v, w):
+    odo = world.odometry()
+    vm, wm = (v, w) if odo is None else odo
+    return _unicycle(q_est, vm, wm, world.dt)
+
+
+def servo_phase(
+    world: World,
+    reference: Reference,
+    cfg: ServoConfig,
+    record: Callable,
+    *,
+    first: Frame | None = None,
+    max_steps: int | None = None,
+    until_stop_rule: bool = True,
+    q_est: np.ndarray | None = None,
+    tolerate_errors: tuple = (),
+) -> PhaseOutcome:
+    """Servo on every frame; returns the outcome.
+
+    ``record(frame, status, result or None, detail)`` is called once per frame. A frame without
+    an image, or of the wrong size, is ``unreadable`` and leaves the servo state where it was.
+    With ``until_stop_rule`` the phase ends at the first stop rule or safe stop (teach, live);
+    without, it runs to the end of the frames (replay). Exceptions of ``tolerate_errors`` types
+    raised by the step mark that frame ``lost`` (replay) instead of ending the run.
+    """
+    camera = world.camera
+    t0 = world.clock() if first is None else first.t
+    out = PhaseOutcome("servo", stop_rule="timeout", reason="time-out")
+    state = StepState()
+    n = 0
+    frame = first
+    while max_steps is None or n < max_steps:
+        if frame is None:
+            frame = world.frame()
+        if frame is None:
+            out.stop_rule, out.reason = ("", "end of the input") if not until_stop_rule else ("lost", "no more frames")
+            break
+        n += 1
+        img = frame.image
+        if img is None or img.shape[:2] != (camera.height, camera.width):
+            detail = frame.error or "cannot decode the frame"
+            if img is not None:
+                detail = f"frame is {img.shape[1]}x{img.shape[0]}, expected {camera.width}x{camera.height}"
+            record(frame, "unreadable", None, detail)
+            frame = None
+            continue
+        try:
+            res, new_state = servo_step(img, frame.t, reference, cfg, state, camera)
+        except tolerate_errors as exc:
+            s = str(exc).strip()
+            record(frame, "lost", None, f"servo step failed: {type(exc).__name__}: {s.splitlines()[0] if s else ''}")
+            frame = None
+            continue
+        state = new_state
+        out.last = res
+        record(frame, res.status, res, "")
+        if until_stop_rule and res.converged:
+            out.stop_rule, out.reason = res.stop_rule, f"converged ({res.stop_rule})"
+            break
+        if until_stop_rule and res.status == "stop":
+            out.stop_rule, out.reason = "lost", "safe stop: features lost beyond the hold policy"
+            break
+        world.send(res.v, res.omega)
+        if q_est is not None:  # dead reckoning goes on (logged as the estimate)
+            q_est[:] = _integrate_odometry(world, q_est, res.v, res.omega)
+        frame = None
+    # a closed loop's phase lasts its control periods; a recording's, its frames' time span
+    out.steps, out.time_s = n, (n * world.dt if until_stop_rule else _elapsed(world, t0))
+    return out
+
+
+def _elapsed(world: World, t0: float) -> float:
+    t = world.clock()
+    return float(t - t0) if math.isfinite(t) and math.isfinite(t0) else math.nan

@@ -1,0 +1,110 @@
+"""Result objects of ``run_teach`` and ``run_replay``: ``to_dict()`` IS the JSON (summary.json, ``--json``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+__all__ = ["ReplayResult", "TeachResult"]
+
+
+def _plain(v):
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, list):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class TeachResult:
+    """The outcome of a teach run (the keys of shared/CLI.md ``teach``).
+
+    ``converged`` is True exactly when ``stop_rule`` is one of ``feature_threshold``,
+    ``settled``, ``pose_threshold``; ``stop_rule`` names the rule that ended the run (also
+    ``timeout``, ``lost``, ``interrupted``) and ``reason`` says it in words. Errors are against
+    the scene's goal, or the goal estimated from the reference photo when one was given.
+    """
+
+    converged: bool
+    stop_rule: str
+    steps: int
+    time_s: float
+    final_feature_error_px: float
+    final_position_error_m: float
+    final_heading_error_deg: float
+    scheme: str
+    features: str
+    seed: int
+    phases: tuple = ()
+    outputs: dict = field(default_factory=dict)
+    reason: str = ""
+    status: str = "done"
+    interrupted: bool = False
+    scene: str = ""
+    start: tuple = ()
+    goal: tuple = ()
+    goal_estimated: tuple = ()
+    goal_from: str = ""
+    final_pose: tuple = ()
+    final_margin: float = math.nan
+    handoff: dict | None = None
+    planned_time_s: float = math.nan
+    path_length_m: float = math.nan
+    wall_time_s: float = math.nan
+    plot_error: str | None = None
+
+    def to_dict(self) -> dict:
+        """The JSON object (summary.json, ``vservo teach --json``)."""
+        d = {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+        if d["plot_error"] is None:
+            del d["plot_error"]
+        return d
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayResult:
+    """The outcome of a replay (the keys of shared/CLI.md ``replay``).
+
+    ``stop_rule`` is the first stop rule a frame met (``""``: none; a replay processes every
+    frame whatever), ``first_converged_frame`` its frame index; or ``interrupted``.
+    """
+
+    frames: int
+    frames_ok: int
+    frames_partial: int
+    frames_lost: int
+    frames_unreadable: int
+    fps: float
+    seed: int
+    scheme: str
+    features: str
+    n_reference_features: int
+    stop_rule: str = ""
+    first_converged_frame: int | None = None
+    outputs: dict = field(default_factory=dict)
+    status: str = "done"
+    interrupted: bool = False
+    input: dict = field(default_factory=dict)
+    reference: str = ""
+    camera: dict = field(default_factory=dict)
+    camera_from: str = ""
+    config: str | None = None
+    loop_time_s: float = math.nan
+    wall_time_s: float = math.nan
+    lost_frames: tuple = ()
+    unreadable_frames: tuple = ()
+    final_feature_error_px: float = math.nan
+    final_margin: float = math.nan
+    error: str | None = None
+    plot_error: str | None = None
+
+    def to_dict(self) -> dict:
+        """The JSON object (summary.json, ``vservo replay --json``)."""
+        d = {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+        for k in ("error", "plot_error"):
+            if d[k] is None:
+                del d[k]
+        return d

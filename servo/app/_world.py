@@ -1,0 +1,153 @@
+r"""The World a run loop talks to: frames in (with time stamps), commands out, a clock.
+
+The run loop (:mod:`vservo.servo.app._loop`) does not know where frames come from or where
+commands go. Implementations:
+
+- :class:`SimWorld`: the rendered simulation (a scene, the renderer, the simulated robot
+  integrated exactly, odometry with seeded multiplicative noise);
+- :class:`RecordedWorld`: recorded input (video, image folder, ROS bag): frames in stream
+  order, commands only recorded (they cannot move the recording);
+- a live camera with a command sink (``vservo live``) is a third implementation of the same
+  protocol: ``frame()`` grabs, ``send()`` writes the command, ``clock()`` is the wall clock,
+  ``odometry()`` the robot's, ``truth()`` None.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator
+from typing import Protocol
+
+import numpy as np
+
+from vservo.control import unicycle_step
+from vservo.vision import Camera, Frame, wrap_angle
+
+__all__ = ["RecordedWorld", "SimWorld", "World"]
+
+
+class World(Protocol):
+    """What a run loop needs from the world (see the module docstring)."""
+
+    camera: Camera
+    #: control period [s]: a command holds for this long
+    dt: float
+
+    def frame(self) -> Frame | None:
+        """The next camera frame (``Frame.image`` RGB uint8, ``Frame.t`` [s]); None: no more frames."""
+        ...
+
+    def send(self, v: float, omega: float) -> None:
+        """Apply the command ``(v, omega)`` [m/s, rad/s] for one period."""
+        ...
+
+    def clock(self) -> float:
+        """Current time [s] (of the world: simulated, recorded or wall clock)."""
+        ...
+
+    def odometry(self) -> tuple[float, float] | None:
+        """The robot's measured ``(v, omega)`` over the last period (None: no odometry)."""
+        ...
+
+    def truth(self) -> np.ndarray | None:
+        """The true robot pose ``(x, y, phi)`` when known (simulation), else None."""
+        ...
+
+    def close(self) -> None: ...
+
+
+def _unicycle(q, v, w, dt):
+    """Exact arc integration of the unicycle over ``dt`` (heading wrapped)."""
+    out = np.array(unicycle_step(q, v, w, dt, "exact"), float)
+    out[2] = wrap_angle(out[2])
+    return out
+
+
+class SimWorld:
+    """The rendered simulation: ``scene`` rendered at the true robot pose, exact kinematics.
+
+    Parameters
+    ----------
+    scene : vservo.scenes.Scene
+    start : (x, y, phi)
+        True start pose [m, m, rad].
+    dt : float
+        Control period [s].
+    odometry_noise : float
+        Relative std of the measured ``v`` and ``omega`` (multiplicative, per period).
+    rng : numpy.random.Generator
+        Seeded generator for the odometry noise.
+    """
+
+    def __init__(self, scene, start, dt: float, odometry_noise: float, rng: np.random.Generator):
+        from vservo.scenes import render  # lazy: only the simulation needs GL
+
+        self._render = render
+        self.scene = scene
+        self.camera = scene.camera
+        self.dt = float(dt)
+        self.q = np.array(start, float)
+        self.t = 0.0
+        self.k = 0
+        self.noise = float(odometry_noise)
+        self.rng = rng
+        self._odo: tuple[float, float] | None = None
+
+    def frame(self) -> Frame:
+        out = self._render(self.scene, self.scene.rig.wTc(self.q), self.camera, depth=False)
+        return Frame(self.k, f"{self.t:.6f}", self.t, out.rgb)
+
+    def send(self, v: float, omega: float) -> None:
+        self.q = _unicycle(self.q, v, omega, self.dt)
+        nv = 1 + self.noise * self.rng.standard_normal(2)
+        self._odo = (v * nv[0], omega * nv[1])
+        self.t += self.dt
+        self.k += 1
+
+    def clock(self) -> float:
+        return self.t
+
+    def odometry(self) -> tuple[float, float] | None:
+        return self._odo
+
+    def truth(self) -> np.ndarray:
+        return self.q.copy()
+
+    def close(self) -> None:
+        pass
+
+
+class RecordedWorld:
+    """Recorded frames (a :class:`vservo.vision.FrameSource` or any iterable of frames).
+
+    Commands are recorded in :attr:`commands` and do not move the recording; the clock is the
+    time of the last frame.
+    """
+
+    def __init__(self, frames: Iterable[Frame], camera: Camera, dt: float):
+        self._it: Iterator[Frame] = iter(frames)
+        self.camera = camera
+        self.dt = float(dt)
+        self.t = math.nan
+        self.commands: list[tuple[float, float, float]] = []
+
+    def frame(self) -> Frame | None:
+        fr = next(self._it, None)
+        if fr is not None:
+            self.t = fr.t
+        return fr
+
+    def send(self, v: float, omega: float) -> None:
+        self.commands.append((self.t, v, omega))
+
+    def clock(self) -> float:
+        return self.t
+
+    def odometry(self) -> None:
+        return None
+
+    def truth(self) -> None:
+        return None
+
+    def close(self) -> None:
+        pass
