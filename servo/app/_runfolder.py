@@ -110,7 +110,8 @@ def fresh_folder(path) -> Path:
 
 
 def finish_failed(path, exc: BaseException) -> None:
-    """Replace a ``"running"`` summary left by a run that raised: ``"done"``, not converged, the error."""
+    """Replace a ``"running"`` summary left by a run that raised: ``"done"``, not converged, and
+    why (``stop_rule = "interrupted"`` for SIGINT / SIGTERM, else ``error``)."""
     p = Path(path) / "summary.json"
     try:
         doc = json.loads(p.read_text())
@@ -118,8 +119,15 @@ def finish_failed(path, exc: BaseException) -> None:
         return
     if not isinstance(doc, dict) or doc.get("status") != "running":
         return
-    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    doc.update(status="done", converged=False, error=f"{type(exc).__name__}: {msg}")
+    doc.update(status="done", converged=False)
+    if isinstance(exc, KeyboardInterrupt):
+        import signal
+
+        name = signal.Signals(getattr(exc, "signum", signal.SIGINT)).name
+        doc.update(stop_rule="interrupted", interrupted=True, reason=f"interrupted ({name})")
+    else:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        doc["error"] = f"{type(exc).__name__}: {msg}"
     write_atomic(p, json.dumps(to_jsonable(doc), indent=2))
 
 
@@ -165,13 +173,13 @@ class CsvLog:
             self._write([self.columns])
 
     def _write(self, rows) -> None:
-        buf = io.StringIO()
-        csv.writer(buf).writerows(rows)
-        data = buf.getvalue().encode()
         if not self._open:
             raise ValueError(f"{self.path}: log is closed")
         if self._fd is None:
             return
+        buf = io.StringIO()
+        csv.writer(buf).writerows(rows)
+        data = buf.getvalue().encode()
         while data:  # a regular file takes it whole; a short write is finished, never interleaved
             n = os.write(self._fd, data)
             data = data[n:]

@@ -97,7 +97,7 @@ def run(args) -> int:
         max_frames=args.max_frames,
     )
     try:
-        summary = run_replay(opt)
+        summary = run_replay(opt).to_dict()
     except BaseException as exc:
         finish_failed(args.out, exc)
         raise

@@ -147,6 +147,7 @@ def options_from_args(args, out: Path):
         seed=args.seed,
         save_frames=args.save_frames,
         video=not args.no_video,
+        plots=True,
         max_servo_steps=args.max_steps,
         progress=not args.json,
     )
@@ -156,7 +157,11 @@ def report(summary: dict, as_json: bool) -> int:
     if as_json:
         emit_json(summary)
     else:
-        state = "converged" if summary["converged"] else f"did not converge ({summary.get('reason', '')})"
+        state = (
+            f"converged ({summary.get('stop_rule', '')})"
+            if summary["converged"]
+            else f"did not converge ({summary.get('reason', '')})"
+        )
 
         def num(key, fmt, scale=1.0):
             v = summary.get(key)
@@ -176,14 +181,10 @@ def report(summary: dict, as_json: bool) -> int:
 
 def execute(opt, as_json: bool) -> tuple[int, dict]:
     """Run teach, report it; a run that raised leaves a finished summary saying why."""
-    import json
-
-    from ._teach import TeachError, run_teach
+    from ._teach import run_teach
 
     try:
-        summary = run_teach(opt)
-    except TeachError:
-        summary = json.loads((Path(opt.out) / "summary.json").read_text())
+        summary = run_teach(opt).to_dict()
     except BaseException as exc:
         finish_failed(opt.out, exc)
         raise
