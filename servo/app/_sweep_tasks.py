@@ -313,7 +313,7 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
     """One rendered teach run from the drawn start, noise and calibration error."""
     from vservo.vision import Camera
 
-    from ._teach import TeachError, TeachOptions, run_teach
+    from ._teach import TeachOptions, run_teach
 
     scene = state["scene"]
     true_cam = scene.camera
@@ -335,12 +335,7 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
         )
         rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
         with _teach_world(true_cam, float(inputs.get("image_noise_std", 0.0)), rng):
-            try:
-                s = run_teach(opt)
-            except TeachError:
-                import json
-
-                s = json.loads((Path(tmp) / "summary.json").read_text())
+            s = run_teach(opt)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         scene._gl_scene = run_scene._gl_scene  # the GL scene built for the copy is the same scene's

@@ -177,10 +177,16 @@ def _pnp_world(P_w, uv, camera, how, wTc_pred=None):
     return wTf @ inv_T(sol.cTt), how, sol.reproj_px
 
 
+#: a dot target spanning fewer pixels than this gives no pose to localize on: measured on the
+#: default scene's 4-dot target at 1.6-2.2 m (35-48 px), its position error is 0.4-3 cm, worse than
+#: odometry over the seconds it takes to see a tag again
+DOTS_MIN_SPAN_PX = 60.0
+
+
 def _dots_pose(image, camera, target: Dots, wTc_pred=None):
     """Pose from a dot target's blobs: :func:`vservo.vision.localize_points` (no permutation search)."""
     dots = detect_dots(image)
-    if len(dots) < 4:
+    if len(dots) < 4 or np.ptp(dots.uv_px, axis=0).max() < DOTS_MIN_SPAN_PX:
         return None
     P_w = np.array([p for _, p in target.points])
     tTw = inv_T(target.wTt)
@@ -348,7 +354,8 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
     if run is not None:  # written at the start as running, replaced at the end
         run.write_summary({**head, "status": "running", "converged": False, "stop_rule": "", "steps": 0})
 
-    world = SimWorld(scene, start, opt.dt, opt.odometry_noise, rng)
+    # the module's ``render`` looked up now: what renders the reference renders every frame
+    world = SimWorld(scene, start, opt.dt, opt.odometry_noise, rng, render=render)
     q_est = np.array(start, float)
     bar = tqdm(
         total=None,

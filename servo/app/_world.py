@@ -77,10 +77,14 @@ class SimWorld:
         Relative std of the measured ``v`` and ``omega`` (multiplicative, per period).
     rng : numpy.random.Generator
         Seeded generator for the odometry noise.
+    render : callable, optional
+        ``render(scene, wTc, camera, depth=False)`` -> an output with ``.rgb``; default
+        :func:`vservo.scenes.render` (a sweep passes one that adds image noise).
     """
 
-    def __init__(self, scene, start, dt: float, odometry_noise: float, rng: np.random.Generator):
-        from vservo.scenes import render  # lazy: only the simulation needs GL
+    def __init__(self, scene, start, dt: float, odometry_noise: float, rng: np.random.Generator, render=None):
+        if render is None:
+            from vservo.scenes import render  # lazy: only the simulation needs GL
 
         self._render = render
         self.scene = scene
