@@ -191,7 +191,7 @@ class VideoSource(FrameSource):
             self.cap.release()
             raise InputError(f"{path}: cannot open as a video (not a video file, or a codec OpenCV cannot read)")
         fps = float(self.cap.get(cv2.CAP_PROP_FPS) or 0.0)
-        self.fps = fps if math.isfinite(fps) and 0 < fps < 1e4 else 1.0 / dt
+        self.fps: float = fps if math.isfinite(fps) and 0 < fps < 1e4 else 1.0 / dt
         n = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.length = n if n > 0 else None
         self.info = {"time_from": "index / fps", "fps_from": "video" if self.fps == fps else "config dt"}
@@ -245,7 +245,7 @@ class BagSource(FrameSource):
             raise InputError(f"{path}: cannot read as a ROS bag ({type(exc).__name__}: {_one_line(exc)})") from None
         conns = list(self.reader.connections)  # (AnyReader.close() clears its list)
         all_topics = ", ".join(sorted({c.topic for c in conns})) or "none"
-        images = {}
+        images: dict[str, list] = {}
         for c in conns:
             if c.msgtype in IMAGE_TYPES:
                 images.setdefault(c.topic, []).append(c)

@@ -96,20 +96,20 @@ def register_lines(ref: Measurement, lines, f_px: float, max_angle_deg: float = 
     compat = dang < math.radians(max_angle_deg)
     cand = [np.flatnonzero(compat[j])[:5] for j in range(len(ok))]
     rows = np.column_stack([rr, np.cos(rt), np.sin(rt)])
-    triples = []
+    scored: list[tuple[float, tuple[int, ...]]] = []
     for tri in combinations(range(len(ok)), 3):
         if any(len(cand[j]) == 0 for j in tri):
             continue
         sv = np.linalg.svd(rows[list(tri)], compute_uv=False)
         if sv[-1] > 1e-3 * sv[0]:
-            triples.append((sv[-1] / sv[0], tri))
-    triples = [tri for _, tri in sorted(triples, reverse=True)[:40]]
-    if not triples:
+            scored.append((float(sv[-1] / sv[0]), tri))
+    best_triples = [tri for _, tri in sorted(scored, reverse=True)[:40]]
+    if not best_triples:
         return None
     A_list, b_list = [], []
-    for tri in triples:
-        for dets in product(*(cand[j] for j in tri)):
-            A_list.append(rows[list(tri)])
+    for tri3 in best_triples:
+        for dets in product(*(cand[j] for j in tri3)):
+            A_list.append(rows[list(tri3)])
             b_list.append(dr[list(dets)])
     A, b = np.array(A_list), np.array(b_list)
     try:

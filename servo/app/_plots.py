@@ -40,7 +40,7 @@ def teach_plots(run_dir, reference=None, planned=None, scene=None) -> dict:
     plt = _plt()
     run_dir = Path(run_dir)
     log = read_log(run_dir / "log.csv")
-    out = {}
+    out: dict[str, str] = {}
     if not log or len(log.get("t", [])) == 0:
         return out
     t, phase = log["t"], log["phase"]

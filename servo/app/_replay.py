@@ -29,6 +29,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -155,7 +156,7 @@ class _Setup:
 
 def _setup(opt: ReplayOptions) -> _Setup:
     """Everything validated before any output is written (bad input -> InputError / ValueError)."""
-    doc = {}
+    doc: dict = {}
     if opt.config is not None:
         cfg, model, doc = load_replay_config(opt.config)
         if opt.features is not None and opt.features != cfg.features:
@@ -292,6 +293,7 @@ def _annotated(
         else:
             bgr = np.full((camera.height, camera.width, 3), 40, np.uint8)
         return annotate(bgr, lines=[head, detail[:70]], status=status)
+    assert fr.image is not None  # a result is only made from a decoded frame
     bgr = cv2.cvtColor(fr.image, cv2.COLOR_RGB2BGR)
     tw = res.twist
     return annotate(
@@ -333,7 +335,7 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
     logf = CsvLog(run.file("log.csv", "log"), LOG_COLUMNS)
     video = VideoOut(run.file("video.mp4", "video"), src.fps or 1.0 / cfg.dt) if opt.video else None
     counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0}
-    head = {
+    head: dict[str, Any] = {
         "seed": int(s.doc.get("run", {}).get("seed", 0)) if s.doc else 0,
         "reference": str(opt.reference),
         "camera": camera.to_dict(),

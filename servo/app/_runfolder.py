@@ -85,13 +85,14 @@ class VideoOut:
     def __init__(self, path: Path, fps: float):
         self.path = Path(path)
         self.fps = float(fps)
-        self._w = None
+        self._w: cv2.VideoWriter | None = None
         self.frames = 0
 
     def write(self, bgr: np.ndarray) -> None:
         if self._w is None:
             h, w = bgr.shape[:2]
-            self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+            fourcc = cv2.VideoWriter.fourcc(*"mp4v")
+            self._w = cv2.VideoWriter(str(self.path), fourcc, self.fps, (w, h))
             if not self._w.isOpened():
                 raise OSError(f"cannot open video writer for {self.path}")
         self._w.write(bgr)

@@ -335,11 +335,11 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
         )
         rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
         with _teach_world(true_cam, float(inputs.get("image_noise_std", 0.0)), rng):
-            s = run_teach(opt)
+            result = run_teach(opt)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         scene._gl_scene = run_scene._gl_scene  # the GL scene built for the copy is the same scene's
-    s = s.to_dict() if hasattr(s, "to_dict") else s
+    s = result.to_dict()
     reason = str(s.get("reason", ""))
     stop_rule = str(s.get("stop_rule") or _teach_stop_rule(reason))
     conv = bool(s.get("converged"))

@@ -24,6 +24,7 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -132,29 +133,30 @@ def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | N
     tags = [t for t in scene.targets if isinstance(t, Tag)]
     if tags:
         families = {t.family for t in tags}
-        P_w, uv = [], []
+        tag_P: list = []
+        tag_uv: list = []
         for fam in families:
             ts = detect_tags(image, fam)
             for tid, corners in zip(ts.ids, ts.corners_px):
-                for t in tags:
-                    if t.family == fam and t.marker_id == int(tid):
-                        P_w.extend(p for _, p in t.points)
-                        uv.extend(corners)
-        if len(P_w) >= 4:
-            return _pnp_world(np.array(P_w), np.array(uv), camera, "tags", wTc_pred)
-    for t in scene.targets:
-        if isinstance(t, Dots) and len(t.points) >= 4:
-            res = _dots_pose(image, camera, t, wTc_pred)
+                for tg in tags:
+                    if tg.family == fam and tg.marker_id == int(tid):
+                        tag_P.extend(p for _, p in tg.points)
+                        tag_uv.extend(corners)
+        if len(tag_P) >= 4:
+            return _pnp_world(np.array(tag_P), np.array(tag_uv), camera, "tags", wTc_pred)
+    for dt_ in scene.targets:
+        if isinstance(dt_, Dots) and len(dt_.points) >= 4:
+            res = _dots_pose(image, camera, dt_, wTc_pred)
             if res is not None:
                 return res
-    for t in scene.targets:
-        if isinstance(t, Poster):
+    for pt in scene.targets:
+        if isinstance(pt, Poster):
             matchers = matchers if matchers is not None else {}
-            if t.name not in matchers:
-                matchers[t.name] = KeypointMatcher(t.image, n_features=1500)
-            m = matchers[t.name].match(image)
+            if pt.name not in matchers:
+                matchers[pt.name] = KeypointMatcher(pt.image, n_features=1500)
+            m = matchers[pt.name].match(image)
             if len(m.ref_index) >= 12:
-                P_w = t._to_w(t.image_to_target(m.ref_uv_px))
+                P_w = pt._to_w(pt.image_to_target(m.ref_uv_px))
                 return _pnp_world(P_w, m.uv_px, camera, "poster", wTc_pred)
     return None, "none", math.nan
 
@@ -341,7 +343,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
             "model": reference.model.to_dict(),
         }
         run.write_toml("config.toml", config, "config")
-    head = {
+    head: dict[str, Any] = {
         "scheme": opt.scheme,
         "features": features,
         "seed": opt.seed,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from typing import Any
 
 from ._cliutil import add_json_flag, emit_json
 
@@ -17,7 +18,7 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from vservo.scenes import builtin_scenes, load_scene
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name in builtin_scenes():
         s = load_scene(name)
         rows.append(

@@ -45,6 +45,7 @@ class Keypoints(FeatureKind):
         return keypoint_reference(camera, matcher), matcher
 
     def measure(self, image, camera: Camera, reference: Reference, previous: Measurement | None, t: float):
+        assert reference.matcher is not None  # made with the reference
         return measure_keypoints(image, camera, reference.matcher, t=t)
 
     def from_scene(self, meas: Measurement, truth: dict, scene, wTcd) -> SceneTie:

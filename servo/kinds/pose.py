@@ -86,8 +86,8 @@ class _PBVS(Scheme):
             return LawStep(law(s_pose, None, cJq), (x_r, y_r, phi_r))
         # near: the polar angles of the posture law are singular at the goal (pose noise swings
         # them by pi); the (t, theta u) law projected on (v, omega) is not
-        law = PBVS(gain=cfg.law_gain, L_from="current", stop_error=_NEVER, warn_margin=False)
-        return LawStep(law(s_pose, FeatureSet((PoseFeature.desired("cdTc"),)), cJq), (x_r, y_r, phi_r))
+        pbvs = PBVS(gain=cfg.law_gain, L_from="current", stop_error=_NEVER, warn_margin=False)
+        return LawStep(pbvs(s_pose, FeatureSet((PoseFeature.desired("cdTc"),)), cJq), (x_r, y_r, phi_r))
 
 
 class _Hybrid(Scheme):
@@ -101,8 +101,10 @@ class _Hybrid(Scheme):
             return LawStep(None)
         Zs = point_depths(reference.model, None, len(ref))
         Zj = float(Zs[j] * ratio)
-        s = FeatureSet((Hybrid25DFeature.from_homography(*meas.values[j], cdR, ratio, Zj),))
-        s_star = FeatureSet((Hybrid25DFeature.desired(*ref.values[j], float(Zs[j])),))
+        x, y = (float(v) for v in meas.values[j])
+        xs, ys = (float(v) for v in ref.values[j])
+        s = FeatureSet((Hybrid25DFeature.from_homography(x, y, cdR, ratio, Zj),))
+        s_star = FeatureSet((Hybrid25DFeature.desired(xs, ys, float(Zs[j])),))
         law = Hybrid25D(gain=cfg.law_gain, L_from="current", stop_error=_NEVER, warn_margin=False)
         return LawStep(law(s, s_star, cJq))
 

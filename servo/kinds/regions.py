@@ -63,6 +63,7 @@ class Regions(FeatureKind):
     def geometry(self, reference: Reference, cTt=None, desired: bool = False) -> Depth:
         ref = reference.measurement
         planes = reference.model.planes_cd
+        assert planes is not None  # default_model gives every region a plane
         Zs = np.array([1.0 / max(plane_inverse_depth(p)[2], 1e-6) for p in planes])
         a_star = np.where(ref.valid, ref.values[:, 0], 1.0)
         return Depth(planes=planes, a_star=a_star, Z_star=Zs)
