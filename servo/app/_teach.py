@@ -23,6 +23,7 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -133,29 +134,30 @@ def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | N
     tags = [t for t in scene.targets if isinstance(t, Tag)]
     if tags:
         families = {t.family for t in tags}
-        P_w, uv = [], []
+        tag_P: list = []
+        tag_uv: list = []
         for fam in families:
             ts = detect_tags(image, fam)
             for tid, corners in zip(ts.ids, ts.corners_px):
-                for t in tags:
-                    if t.family == fam and t.marker_id == int(tid):
-                        P_w.extend(p for _, p in t.points)
-                        uv.extend(corners)
-        if len(P_w) >= 4:
-            return _pnp_world(np.array(P_w), np.array(uv), camera, "tags", wTc_pred)
-    for t in scene.targets:
-        if isinstance(t, Dots) and len(t.points) >= 4:
-            res = _dots_pose(image, camera, t, wTc_pred)
+                for tg in tags:
+                    if tg.family == fam and tg.marker_id == int(tid):
+                        tag_P.extend(p for _, p in tg.points)
+                        tag_uv.extend(corners)
+        if len(tag_P) >= 4:
+            return _pnp_world(np.array(tag_P), np.array(tag_uv), camera, "tags", wTc_pred)
+    for dt_ in scene.targets:
+        if isinstance(dt_, Dots) and len(dt_.points) >= 4:
+            res = _dots_pose(image, camera, dt_, wTc_pred)
             if res is not None:
                 return res
-    for t in scene.targets:
-        if isinstance(t, Poster):
+    for pt in scene.targets:
+        if isinstance(pt, Poster):
             matchers = matchers if matchers is not None else {}
-            if t.name not in matchers:
-                matchers[t.name] = KeypointMatcher(t.image, n_features=1500)
-            m = matchers[t.name].match(image)
+            if pt.name not in matchers:
+                matchers[pt.name] = KeypointMatcher(pt.image, n_features=1500)
+            m = matchers[pt.name].match(image)
             if len(m.ref_index) >= 12:
-                P_w = t._to_w(t.image_to_target(m.ref_uv_px))
+                P_w = pt._to_w(pt.image_to_target(m.ref_uv_px))
                 return _pnp_world(P_w, m.uv_px, camera, "poster", wTc_pred)
     return None, "none", math.nan
 
@@ -178,10 +180,16 @@ def _pnp_world(P_w, uv, camera, how, wTc_pred=None):
     return wTf @ inv_T(sol.cTt), how, sol.reproj_px
 
 
+#: a dot target spanning fewer pixels than this gives no pose to localize on: measured on the
+#: default scene's 4-dot target at 1.6-2.2 m (35-48 px), its position error is 0.4-3 cm, worse than
+#: odometry over the seconds it takes to see a tag again
+DOTS_MIN_SPAN_PX = 60.0
+
+
 def _dots_pose(image, camera, target: Dots, wTc_pred=None):
     """Pose from a dot target's blobs: :func:`vservo.vision.localize_points` (no permutation search)."""
     dots = detect_dots(image)
-    if len(dots) < 4:
+    if len(dots) < 4 or np.ptp(dots.uv_px, axis=0).max() < DOTS_MIN_SPAN_PX:
         return None
     P_w = np.array([p for _, p in target.points])
     tTw = inv_T(target.wTt)
@@ -332,7 +340,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
             "model": reference.model.to_dict(),
         }
         run.write_toml("config.toml", config, "config")
-    head = {
+    head: dict[str, Any] = {
         "scheme": opt.scheme,
         "features": features,
         "seed": opt.seed,
@@ -345,7 +353,8 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
     if run is not None:  # written at the start as running, replaced at the end
         run.write_summary({**head, "status": "running", "converged": False, "stop_rule": "", "steps": 0})
 
-    world = SimWorld(scene, start, opt.dt, opt.odometry_noise, rng)
+    # the module's ``render`` looked up now: what renders the reference renders every frame
+    world = SimWorld(scene, start, opt.dt, opt.odometry_noise, rng, render=render)
     q_est = np.array(start, float)
     bar = tqdm(
         total=None,
@@ -454,7 +463,8 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
             if isinstance(exc, Collision):  # the robot stands where it was: the motion was refused
                 stop_rule, reason = "collision", f"collision: {exc}"
             else:
-                name = signal.Signals(guard.signum or getattr(exc, "signum", signal.SIGINT)).name
+                signum = guard.signum if guard.signum is not None else int(getattr(exc, "signum", signal.SIGINT))
+                name = signal.Signals(signum).name
                 interrupted, stop_rule, reason = True, "interrupted", f"interrupted ({name})"
             if approach is None:
                 phases.append({"name": "approach", "steps": step_no[0], "time_s": world.clock()})

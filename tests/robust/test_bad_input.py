@@ -12,7 +12,7 @@ import shlex
 from pathlib import Path
 
 import pytest
-from conftest import vservo
+from _robust import vservo
 
 # fmt: off
 CASES = [

@@ -7,7 +7,7 @@ import json
 import math
 
 import pytest
-from conftest import vservo
+from _robust import vservo
 
 
 def test_negative_numbers_in_a_pose_are_values():

@@ -10,7 +10,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import vservo
+from _robust import vservo
 from scipy.interpolate import CubicSpline
 from scipy.optimize import brentq
 

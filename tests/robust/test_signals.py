@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import vservo
+from _robust import vservo
 
 pytestmark = pytest.mark.render
 

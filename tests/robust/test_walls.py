@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import DEFAULT_SCENE, vservo
+from _robust import DEFAULT_SCENE, vservo
 
 from vservo.scenes import load_scene
 
