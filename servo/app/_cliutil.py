@@ -139,22 +139,13 @@ def check_int(value, name: str, lo: int | None = None, hi: int | None = None, wh
     return v
 
 
-def number(
-    lo: float | None = None,
-    hi: float | None = None,
-    *,
-    lo_open: bool = False,
-    hi_open: bool = False,
-    allow_inf: bool = False,
-    what: str = "a number",
-):
-    """An argparse ``type=``: a float checked as :func:`check_number` (argparse names the option)."""
+def number(lo: float | None = None, hi: float | None = None, **kw):
+    """An argparse ``type=``: a float checked as :func:`check_number` (``lo_open``, ``hi_open``,
+    ``allow_inf``, ``what`` passed on); argparse names the option in the message."""
 
     def parse(text: str) -> float:
         try:
-            return check_number(
-                text, "", lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, allow_inf=allow_inf, what=what
-            )
+            return check_number(text, "", lo=lo, hi=hi, **kw)
         except UserError as exc:
             raise argparse.ArgumentTypeError(str(exc).removeprefix(": ")) from None
 

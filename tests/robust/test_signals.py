@@ -168,36 +168,12 @@ def replay_setup(teach_run, tmp_path_factory):
     return _replay_argv(teach), min(times)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_teach_interrupted_at_random_moments(teach_run, tmp_path, sig):
-    _, duration = teach_run
-    rng = np.random.default_rng(1000 + sig)
-    delays = rng.uniform(0.0, SPAN * duration, TRIALS)
+def _random_trials(command: str, argv: list[str], duration: float, sig: int, out_dir: Path, seed: int) -> None:
+    """``TRIALS`` runs of ``argv`` interrupted by ``sig`` at moments drawn over ``SPAN * duration``."""
+    delays = np.random.default_rng(seed).uniform(0.0, SPAN * duration, TRIALS)
     swallowed, late = [], 0
     for j, delay in enumerate(delays):
-        out = tmp_path / f"t{j}"
-        rc, _, err, delivered = _interrupted([*TEACH, "--out", out], float(delay), sig)
-        if not delivered:
-            late += 1
-            continue
-        if rc != 128 + sig:
-            swallowed.append((float(delay), rc, err[-300:]))
-            continue
-        assert "Traceback" not in err, err
-        _check_folder(out, sig, "teach")
-    assert swallowed == [], f"{len(swallowed)} of {TRIALS} interrupts swallowed: {swallowed}"
-    print(f"teach {signal.Signals(sig).name}: {TRIALS - late} of {TRIALS} delivered during the run, 0 swallowed")
-    assert late < TRIALS, "every signal came after the run: the moments are wrong"
-
-
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_replay_interrupted_at_random_moments(replay_setup, tmp_path, sig):
-    argv, duration = replay_setup
-    rng = np.random.default_rng(2000 + sig)
-    delays = rng.uniform(0.0, SPAN * duration, TRIALS)
-    swallowed, late = [], 0
-    for j, delay in enumerate(delays):
-        out = tmp_path / f"r{j}"
+        out = out_dir / f"{command}{j}"
         rc, _, err, delivered = _interrupted([*argv, "--out", out], float(delay), sig)
         if not delivered:
             late += 1
@@ -206,10 +182,22 @@ def test_replay_interrupted_at_random_moments(replay_setup, tmp_path, sig):
             swallowed.append((float(delay), rc, err[-300:]))
             continue
         assert "Traceback" not in err, err
-        _check_folder(out, sig, "replay")
+        _check_folder(out, sig, command)
+    name = signal.Signals(sig).name
+    print(f"{command} {name}: {TRIALS - late} of {TRIALS} delivered during the run, {len(swallowed)} swallowed")
     assert swallowed == [], f"{len(swallowed)} of {TRIALS} interrupts swallowed: {swallowed}"
-    print(f"replay {signal.Signals(sig).name}: {TRIALS - late} of {TRIALS} delivered during the run, 0 swallowed")
     assert late < TRIALS, "every signal came after the run: the moments are wrong"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_teach_interrupted_at_random_moments(teach_run, tmp_path, sig):
+    _random_trials("teach", TEACH, teach_run[1], sig, tmp_path, 1000 + sig)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_replay_interrupted_at_random_moments(replay_setup, tmp_path, sig):
+    argv, duration = replay_setup
+    _random_trials("replay", argv, duration, sig, tmp_path, 2000 + sig)
 
 
 def test_kill_9_leaves_whole_rows_and_no_stale_success(teach_run, tmp_path):
