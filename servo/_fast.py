@@ -48,6 +48,9 @@ class FastPointIBVS:
         λ [1/s].
     L_from : {"current", "desired", "mean"}
         L̂ choice; for ``"desired"``/``"mean"`` call :meth:`set_desired` first.
+    weights : (float, float), optional
+        Row scales ``(wx, wy)`` applied to the error and to L (``(fx, fy)``: the law in pixels,
+        as ``FeatureSet.from_points(..., weights=[(fx, fy)] * n)``). Default ``(1, 1)``.
 
     Call
     ----
@@ -56,7 +59,7 @@ class FastPointIBVS:
     ``fast.L`` (2n, 6) hold the last error and L (views, overwritten next call).
     """
 
-    def __init__(self, n: int, gain: float = 0.5, L_from: str = "current"):
+    def __init__(self, n: int, gain: float = 0.5, L_from: str = "current", weights=(1.0, 1.0)):
         if n < 3:
             raise ValueError(f"n: expected >= 3 points, got {n}")
         if L_from not in ("current", "desired", "mean"):
@@ -75,6 +78,9 @@ class FastPointIBVS:
         self._Lstar: np.ndarray | None = None
         self._Pstar: np.ndarray | None = None
         self._Lmean = np.empty((2 * n, 6))
+        wx, wy = (float(w) for w in weights)
+        self._wxy = None if (wx, wy) == (1.0, 1.0) else np.array([wx, wy])
+        self._wrow = None if self._wxy is None else np.repeat(self._wxy, 6)  # per column of _L12
 
     def _build(self, xy, Z) -> None:
         self._u[:, 1:] = xy
@@ -82,6 +88,8 @@ class FastPointIBVS:
         self._w[:, 1:3] = xy
         np.multiply(self._u[:, :, None], self._w[:, None, :], out=self._M)
         np.dot(self._M2, _B, out=self._L12)
+        if self._wrow is not None:
+            self._L12 *= self._wrow
 
     def set_desired(self, xy_star, Z_star) -> None:
         """Store L* (and its pseudo-inverse) from the desired points (n, 2) and depths (n,)."""
@@ -94,6 +102,8 @@ class FastPointIBVS:
 
     def __call__(self, xy, Z, xy_star):
         np.subtract(xy, xy_star, out=self._e2)
+        if self._wxy is not None:
+            self._e2 *= self._wxy
         if self.L_from == "desired":
             return (-self.gain) * (self._Pstar @ self.e)
         self._build(xy, Z)

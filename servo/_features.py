@@ -610,9 +610,25 @@ class FeatureSet:
             if len(self.weights) != n:
                 raise ValueError(f"weights: expected {n} entries, got {len(self.weights)}")
             w = tuple(
-                np.broadcast_to(np.asarray(wi, dtype=float), (f.dim,)).copy() for wi, f in zip(self.weights, feats)
+                np.array(wi, dtype=float)
+                if np.shape(wi) == (f.dim,)
+                else np.broadcast_to(np.asarray(wi, dtype=float), (f.dim,)).copy()
+                for wi, f in zip(self.weights, feats)
             )
         object.__setattr__(self, "weights", w)
+        # All points (the common case): (x, y, Z) and the row weights as arrays, so that the
+        # stacked value/L/error are built in one vectorised step (same arithmetic, same bits).
+        pts = None
+        if feats and all(type(f) is PointFeature for f in feats):
+            pts = np.array([(f.x, f.y, f.Z) for f in feats])
+        object.__setattr__(self, "_pts", pts)
+        object.__setattr__(self, "_wrows", np.concatenate(w) if pts is not None else None)
+
+    def _rows(self, mask) -> np.ndarray | None:
+        """Row selector (2N,) for the point path, None when every feature is kept."""
+        if all(mask):
+            return None
+        return np.repeat(np.asarray(mask, dtype=bool), 2)
 
     # ---------------------------------------------------------------- builders
     @classmethod
@@ -678,18 +694,31 @@ class FeatureSet:
     def value(self, mask=None) -> Vec:
         """Stacked weighted ``s`` (K,) over valid features (or over ``mask``)."""
         mask = self.valid if mask is None else mask
+        if self._pts is not None:
+            v = self._wrows * self._pts[:, :2].reshape(-1)
+            rows = self._rows(mask)
+            return v if rows is None else v[rows]
         parts = [w * f.value() for f, w, ok in zip(self.features, self.weights, mask) if ok]
         return np.concatenate(parts) if parts else np.zeros(0)
 
     def interaction(self, mask=None) -> Mat:
         """Stacked weighted ``L`` (K, 6)."""
         mask = self.valid if mask is None else mask
+        if self._pts is not None:
+            P = self._pts
+            L = self._wrows[:, None] * point_interaction(P[:, 0], P[:, 1], P[:, 2])
+            rows = self._rows(mask)
+            return L if rows is None else L[rows]
         parts = [w[:, None] * f.interaction() for f, w, ok in zip(self.features, self.weights, mask) if ok]
         return np.vstack(parts) if parts else np.zeros((0, 6))
 
     def error(self, desired: FeatureSet, mask=None) -> Vec:
         """Stacked weighted ``s - s*`` (K,), angles wrapped, over features valid in both."""
         mask = self._mask(desired) if mask is None else mask
+        if self._pts is not None and desired._pts is not None and len(desired) == len(self):
+            e = self._wrows * (self._pts[:, :2] - desired._pts[:, :2]).reshape(-1)
+            rows = self._rows(mask)
+            return e if rows is None else e[rows]
         parts = [w * f.error(d) for f, d, w, ok in zip(self.features, desired.features, self.weights, mask) if ok]
         return np.concatenate(parts) if parts else np.zeros(0)
 

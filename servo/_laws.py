@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.linalg import lapack
 
 from vservo.vision import SE3, Mat, Vec, inv_T, wrap_angle
 
@@ -121,7 +122,10 @@ def pinv_checked(J, rcond: float = 1e-8) -> Mat:
     J = np.asarray(J, dtype=float)
     if J.size == 0 or not np.all(np.isfinite(J)):
         raise SingularInteraction("interaction matrix is empty or not finite", np.zeros(0), 0, min(J.shape), J)
-    U, S, Vt = np.linalg.svd(J, full_matrices=False)
+    # LAPACK's divide-and-conquer SVD directly: numpy's wrapper costs more than the 8x6 SVD
+    U, S, Vt, info = lapack.dgesdd(J, full_matrices=0)
+    if info != 0:
+        U, S, Vt = np.linalg.svd(J, full_matrices=False)  # did not converge: numpy's fallback path
     rank = int(np.sum(rcond * S[0] < S)) if S[0] > 0 else 0
     if rank < min(J.shape):
         raise SingularInteraction(
@@ -226,13 +230,18 @@ class IBVS:
             Jp = 0.5 * (pinv_checked(J_of(L), self.rcond) + pinv_checked(J_of(s_star.interaction(mask)), self.rcond))
         else:
             Jp = pinv_checked(J_of(Lh), self.rcond)
-        norm = float(np.linalg.norm(e))
+        norm = math.sqrt(float(np.dot(e, e)))
         lam = _gain(self.gain, norm)
         q_law = -lam * (Jp @ e)
         q = q_law
         if self.mu > 0 and t is not None:
             q = continuous_start(q_law, q_law if q_dot0 is None else q_dot0, t, self.mu)
-        margin = stability_margin(J_of(L if L_true is None else np.asarray(L_true, dtype=float)), Jp)
+        if L_true is None and Lh is L and self.L_from == "current":
+            # J Ĵ⁺ with Ĵ = J of full rank (pinv_checked passed) is the identity (K <= M), as is
+            # Ĵ⁺ J (K > M): the margin is exactly 1, no eigenvalue problem to solve.
+            margin = 1.0
+        else:
+            margin = stability_margin(J_of(L if L_true is None else np.asarray(L_true, dtype=float)), Jp)
         if self.warn_margin and not margin > 0:
             warnings.warn(
                 f"{self.mode}: stability margin {margin:.3g} <= 0 (L L̂⁺ not positive)", StabilityWarning, stacklevel=2

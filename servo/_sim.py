@@ -41,6 +41,7 @@ import numpy as np
 from vservo.vision import SE3, Camera, as_pose, inv_T, make_T, thetau, thetau_to_R
 
 from ._errors import ServoError, SingularInteraction
+from ._fast import FastPointIBVS
 from ._features import FeatureSet, Hybrid25DFeature, LineFeature, MomentFeature, PoseFeature, line_from_points
 from ._laws import IBVS, PBVS, AdaptiveGain, Hybrid25D
 from ._robots import FreeCamera, Unicycle, camera_mount
@@ -394,7 +395,6 @@ class _Measurer:
         cfg = self.cfg
         P_c, uv, Ztrue = self.pixels(wTc, noisy)
         xy = self.assumed.pixel_to_normalized(uv)
-        cTw_true = inv_T(wTc)
         kind = cfg.features
         const = None if cfg.depth == "true" else float(cfg.depth)
         if kind == "points":
@@ -403,6 +403,7 @@ class _Measurer:
             if cfg.units == "pixels":
                 w = [np.array([self.assumed.fx, self.assumed.fy])] * len(xy)
             return FeatureSet.from_points(xy, Z, weights=w)
+        cTw_true = inv_T(wTc)
         # target plane n.P = d in the camera frame
         if const is None:
             n_c = cTw_true[:3, :3] @ self.normal_w
@@ -460,6 +461,33 @@ def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:
     return meas.features(goal_wTc, noisy=False)
 
 
+def _norm3(a) -> float:
+    """Euclidean norm of a short vector (np.linalg.norm's call overhead dominates the loop)."""
+    return math.sqrt(float(np.dot(a, a)))
+
+
+def _fast_law(cfg: SimConfig, meas: _Measurer, s_star: FeatureSet) -> FastPointIBVS | None:
+    """The preallocated point law for the configurations where it is the same law, else None.
+
+    Points, free camera, L̂ = current L, constant gain, no continuous start: then the general
+    ``IBVS`` computes ``-λ L⁺ e`` (SVD) and ``FastPointIBVS`` the same least-squares solution
+    by a Cholesky solve (tests check both give the same run); the margin of L̂ = L of full
+    rank is exactly 1 (``L⁺L = I``). A rank-deficient L fails the Cholesky factorization and
+    raises ``SingularInteraction`` as the SVD rank check does.
+    """
+    if not (
+        cfg.features == "points"
+        and cfg.robot == "camera"
+        and cfg.interaction == "current"
+        and cfg.mu == 0
+        and not callable(cfg.gain)
+        and len(s_star.features) >= 3
+    ):
+        return None
+    w = (meas.assumed.fx, meas.assumed.fy) if cfg.units == "pixels" else (1.0, 1.0)
+    return FastPointIBVS(len(s_star.features), float(cfg.gain), "current", weights=w)
+
+
 def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     """Run the ideal-feature servo loop described by ``cfg``.
 
@@ -492,6 +520,10 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     d_ref = max(
         np.linalg.norm(pose_of(cfg.start)[:3, 3] - meas.centroid_w), np.linalg.norm(goal_wTc[:3, 3] - meas.centroid_w)
     )
+    fast = _fast_law(cfg, meas, s_star)
+    if fast is not None:
+        xy_star = np.array([[f.x, f.y] for f in s_star.features])
+        Z_const = None if cfg.depth == "true" else np.full(len(xy_star), float(cfg.depth))
     state = np.array(cfg.start, dtype=float)
     hist_e, hist_p, hist_m, hist_pe, hist_re = [], [], [], [], []
     inv_goal = inv_T(goal_wTc)
@@ -511,39 +543,52 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
             if cfg.stop_on_lost or (~(Z > 1e-9)).any():
                 reason, steps = "lost", k
                 break
-        if np.linalg.norm(wTc[:3, 3] - meas.centroid_w) > cfg.retreat_factor * d_ref:
+        if _norm3(wTc[:3, 3] - meas.centroid_w) > cfg.retreat_factor * d_ref:
             reason, steps = "retreat", k
             break
         try:
-            s = meas_features(wTc)
-            cJq = None if cfg.robot == "camera" else robot.jacobian(state)
-            step = law(s, s_star, cJq, t=k * cfg.dt, q_dot0=q_dot0)
+            if fast is not None:
+                # without noise the measured pixels are the ones just projected
+                uv_m, Z_m = (uv, Z) if cfg.noise_px == 0 else meas.pixels(wTc, True)[1:]
+                q_law = fast(meas.assumed.pixel_to_normalized(uv_m), Z_m if Z_const is None else Z_const, xy_star)
+                err = math.sqrt(float(np.dot(fast.e, fast.e)))
+                margin, q_cmd, done = 1.0, q_law, err < cfg.stop_error  # margin: see _fast_law
+            else:
+                s = meas_features(wTc)
+                cJq = None if cfg.robot == "camera" else robot.jacobian(state)
+                step = law(s, s_star, cJq, t=k * cfg.dt, q_dot0=q_dot0)
+                err, margin, q_law, q_cmd, done = (
+                    step.error_norm,
+                    step.margin,
+                    step.q_dot_law,
+                    step.q_dot,
+                    step.converged,
+                )
         except SingularInteraction:
             reason, steps = "singular", k
             break
         except ValueError:  # a feature became degenerate (e.g. a line through the centre)
             reason, steps = "degenerate", k
             break
-        err = step.error_norm
         if record:
             hist_e.append(err)
             hist_p.append(wTc[:3, 3].copy())
-            hist_m.append(step.margin)
+            hist_m.append(margin)
             cdTc_k = inv_goal @ wTc
-            hist_pe.append(float(np.linalg.norm(cdTc_k[:3, 3])))
-            hist_re.append(float(np.linalg.norm(thetau(cdTc_k[:3, :3]))))
-        min_margin = min(min_margin, step.margin)
+            hist_pe.append(_norm3(cdTc_k[:3, 3]))
+            hist_re.append(_norm3(thetau(cdTc_k[:3, :3])))
+        min_margin = min(min_margin, margin)
         if not math.isfinite(err):
             reason, steps = "diverged", k
             break
-        if step.converged:
+        if done:
             reason, steps, converged = "converged", k, True
             break
         if k == cfg.max_steps:
             break
         if q_dot0 is None:
-            q_dot0 = step.q_dot_law
-        q, _ = robot.saturate(step.q_dot)
+            q_dot0 = q_law
+        q, _ = robot.saturate(q_cmd)
         if cfg.robot == "unicycle":
             max_wheel = max(max_wheel, float(np.max(np.abs(robot.wheel_matrix()[:2] @ q))))  # type: ignore[union-attr]
         state = robot.step(state, q, cfg.dt)

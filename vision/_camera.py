@@ -71,6 +71,9 @@ class Camera:
         if not all(np.isfinite(d)):
             raise ValueError(f"Camera.dist: expected finite values, got {d}")
         object.__setattr__(self, "dist", d)
+        object.__setattr__(self, "_distorted", any(abs(x) > 0 for x in d))
+        object.__setattr__(self, "_f", np.array([self.fx, self.fy], dtype=float))
+        object.__setattr__(self, "_c", np.array([self.cx, self.cy], dtype=float))
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -108,7 +111,13 @@ class Camera:
 
     @property
     def has_distortion(self) -> bool:
-        return any(abs(d) > 0 for d in self.dist)
+        """True if any distortion coefficient is non-zero."""
+        return self._distorted
+
+    # computed once in __post_init__ (the class is frozen): project() asks on every call
+    _distorted: bool = field(default=False, init=False, repr=False, compare=False)
+    _f: np.ndarray = field(default=None, init=False, repr=False, compare=False)  # type: ignore[assignment]
+    _c: np.ndarray = field(default=None, init=False, repr=False, compare=False)  # type: ignore[assignment]
 
     @property
     def size(self) -> tuple[int, int]:
@@ -142,11 +151,14 @@ class Camera:
         """
         P = np.asarray(P_c, dtype=float).reshape(-1, 3)
         Z = P[:, 2].copy()
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xy = P[:, :2] / Z[:, None]
-        xy[Z <= 0] = np.nan
-        uv = self.normalized_to_pixel(np.nan_to_num(xy))
-        uv[Z <= 0] = np.nan
+        if len(Z) and Z.min() > 0 and not self._distorted:  # the common case: one division, no masks
+            uv = P[:, :2] / Z[:, None]
+            uv *= self._f
+            uv += self._c
+            return uv, Z
+        behind = Z <= 0
+        uv = self.normalized_to_pixel(P[:, :2] / np.where(behind, 1.0, Z)[:, None])
+        uv[behind] = np.nan
         return uv, Z
 
     def project_world(self, wTc, P_w) -> tuple[Mat, Vec]:
@@ -159,14 +171,10 @@ class Camera:
     def in_view(self, uv_px, margin: float = 0.0) -> NDArrayBool:
         """Boolean mask (N,): pixel inside the image, at least ``margin`` px from the border."""
         uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
-        with np.errstate(invalid="ignore"):
-            return (
-                np.isfinite(uv).all(axis=1)
-                & (uv[:, 0] >= -0.5 + margin)
-                & (uv[:, 0] <= self.width - 0.5 - margin)
-                & (uv[:, 1] >= -0.5 + margin)
-                & (uv[:, 1] <= self.height - 0.5 - margin)
-            )
+        lo = -0.5 + margin
+        u, v = uv[:, 0], uv[:, 1]
+        # comparisons with NaN are False: non-finite pixels are out of view without a separate test
+        return (u >= lo) & (u <= self.width - 0.5 - margin) & (v >= lo) & (v <= self.height - 0.5 - margin)
 
     def undistort_image(self, image):
         """Undistorted copy of an image taken by this camera (same K)."""

@@ -12,9 +12,10 @@ Conventions (see README, "Conventions"):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 Vec = NDArray[np.float64]
 Mat = NDArray[np.float64]
@@ -110,44 +111,108 @@ def rot_z(a: float) -> Mat:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+#: Below this rotation angle [rad] the Rodrigues coefficients use their Taylor series: at
+#: 1e-4 the dropped terms are below 1e-17 relative, and the closed forms still lose no digits
+#: above it (their cancellation error is ~eps / theta^2 = 2e-8 relative on a term of size theta^2).
+_SMALL_ANGLE = 1e-4
+#: Above pi minus this angle the axis comes from the symmetric part of R (the antisymmetric
+#: part, sin(theta) u, has lost its digits there): 1e-3 keeps either branch at <= 1e-12 rad.
+_NEAR_PI = 1e-3
+
+
+def _rodrigues(th: float) -> tuple[float, float, float]:
+    """``sin(th)/th``, ``(1-cos th)/th^2``, ``(th - sin th)/th^3`` (series below ``_SMALL_ANGLE``)."""
+    if th < _SMALL_ANGLE:
+        t2 = th * th
+        return 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+    s, c = math.sin(th), math.cos(th)
+    return s / th, (1.0 - c) / (th * th), (th - s) / (th * th * th)
+
+
 def thetau(R) -> Vec:
-    """Axis-angle vector ``theta * u`` (3,) of a rotation matrix (scipy's rotvec), theta in [0, pi]."""
-    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
+    """Axis-angle vector ``theta * u`` (3,) of a rotation matrix, theta in [0, pi] (closed form).
+
+    Equal to scipy's ``Rotation.from_matrix(R).as_rotvec()`` (checked in the tests) without
+    building a scipy object per call. At theta = pi exactly, ``u`` and ``-u`` are the same
+    rotation; the sign is then that of the largest component's column of ``R + R^T``.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).reshape(3, 3).tolist()
+    ax, ay, az = r21 - r12, r02 - r20, r10 - r01  # 2 sin(theta) u
+    s2 = math.sqrt(ax * ax + ay * ay + az * az)
+    c = 0.5 * (r00 + r11 + r22 - 1.0)
+    th = math.atan2(0.5 * s2, c)
+    if th < math.pi - _NEAR_PI:
+        # theta / (2 sin theta), series near 0 (sin theta = s2 / 2)
+        f = 0.5 + th * th / 12.0 if th < _SMALL_ANGLE else 0.5 * th / (0.5 * s2)
+        return np.array([f * ax, f * ay, f * az])
+    # near pi: (R + R^T)/2 - cos(theta) I = (1 - cos theta) u u^T
+    one_c = 1.0 - c
+    d = (r00 - c, r11 - c, r22 - c)
+    i = max(range(3), key=lambda k: d[k])
+    sym = ((r00 - c, 0.5 * (r01 + r10), 0.5 * (r02 + r20)), (0.0, r11 - c, 0.5 * (r12 + r21)), (0.0, 0.0, r22 - c))
+    col = [sym[min(i, j)][max(i, j)] for j in range(3)]
+    ui = math.sqrt(max(d[i], 0.0) / one_c)
+    u = [col[j] / (one_c * ui) for j in range(3)]
+    u[i] = ui
+    if u[0] * ax + u[1] * ay + u[2] * az < 0.0:
+        u = [-x for x in u]
+    return np.array([th * u[0], th * u[1], th * u[2]])
+
+
+def _so3(wx: float, wy: float, wz: float, A: float, B: float) -> list[list[float]]:
+    """``I + A [w]x + B [w]x^2`` as nested lists."""
+    xx, yy, zz, xy, xz, yz = wx * wx, wy * wy, wz * wz, wx * wy, wx * wz, wy * wz
+    return [
+        [1.0 - B * (yy + zz), B * xy - A * wz, B * xz + A * wy],
+        [B * xy + A * wz, 1.0 - B * (xx + zz), B * yz - A * wx],
+        [B * xz - A * wy, B * yz + A * wx, 1.0 - B * (xx + yy)],
+    ]
 
 
 def thetau_to_R(tu) -> Mat:
-    """Rotation matrix (3, 3) of an axis-angle vector ``theta * u``."""
-    return Rotation.from_rotvec(np.asarray(tu, dtype=float).reshape(3)).as_matrix()
+    """Rotation matrix (3, 3) of an axis-angle vector ``theta * u`` (Rodrigues, closed form)."""
+    wx, wy, wz = np.asarray(tu, dtype=float).reshape(3).tolist()
+    A, B, _ = _rodrigues(math.sqrt(wx * wx + wy * wy + wz * wz))
+    return np.array(_so3(wx, wy, wz, A, B))
 
 
 def _left_jacobian(w: Vec) -> Mat:
     """SO(3) left Jacobian V(w), so that exp([v, w]) has translation V(w) @ v."""
-    th = float(np.linalg.norm(w))
-    W = skew(w)
-    if th < 1e-8:
-        return np.eye(3) + 0.5 * W + W @ W / 6.0
-    return np.eye(3) + (1.0 - np.cos(th)) / th**2 * W + (th - np.sin(th)) / th**3 * (W @ W)
+    wx, wy, wz = np.asarray(w, dtype=float).reshape(3).tolist()
+    _, B, C = _rodrigues(math.sqrt(wx * wx + wy * wy + wz * wz))
+    return np.array(_so3(wx, wy, wz, B, C))
 
 
 def exp_twist(v) -> SE3:
     """Exponential map of a twist ``(vx, vy, vz, wx, wy, wz)`` (already multiplied by time).
 
     The result is the pose reached after moving with the constant body twist for unit time.
+    Closed form: ``R = I + A W + B W^2``, ``t = (I + B W + C W^2) v`` with ``W = [w]x``.
     """
-    v = np.asarray(v, dtype=float).reshape(6)
-    w = v[3:]
-    T = np.eye(4)
-    T[:3, :3] = thetau_to_R(w)
-    T[:3, 3] = _left_jacobian(w) @ v[:3]
-    return T
+    vx, vy, vz, wx, wy, wz = np.asarray(v, dtype=float).reshape(6).tolist()
+    A, B, C = _rodrigues(math.sqrt(wx * wx + wy * wy + wz * wz))
+    R = _so3(wx, wy, wz, A, B)
+    V = _so3(wx, wy, wz, B, C)
+    t = [V[i][0] * vx + V[i][1] * vy + V[i][2] * vz for i in range(3)]
+    return np.array([[*R[0], t[0]], [*R[1], t[1]], [*R[2], t[2]], [0.0, 0.0, 0.0, 1.0]])
 
 
 def log_T(aTb) -> Vec:
-    """Logarithm of a pose: the twist (6,) with ``exp_twist(log_T(T)) == T``."""
+    """Logarithm of a pose: the twist (6,) with ``exp_twist(log_T(T)) == T``.
+
+    ``v = V^-1 t`` with ``V^-1 = I - W/2 + D W^2``, ``D = 1/theta^2 - cot(theta/2) / (2 theta)``.
+    """
     aTb = np.asarray(aTb, dtype=float)
-    w = thetau(aTb[:3, :3])
-    v = np.linalg.solve(_left_jacobian(w), aTb[:3, 3])
-    return np.concatenate([v, w])
+    wx, wy, wz = thetau(aTb[:3, :3]).tolist()
+    tx, ty, tz = aTb[:3, 3].tolist()
+    th = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if th < _SMALL_ANGLE:
+        D = 1.0 / 12.0 + th * th / 720.0
+    else:
+        D = 1.0 / (th * th) - 0.5 / (th * math.tan(0.5 * th))
+    Vi = _so3(wx, wy, wz, -0.5, D)  # I - W/2 + D W^2
+    v = [Vi[i][0] * tx + Vi[i][1] * ty + Vi[i][2] * tz for i in range(3)]
+    return np.array([v[0], v[1], v[2], wx, wy, wz])
 
 
 def twist_transform(aTb) -> Mat:

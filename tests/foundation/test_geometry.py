@@ -94,3 +94,67 @@ def test_as_pose_rejects_bad_input():
     bad[3, 0] = 1
     with pytest.raises(ValueError, match="last row"):
         as_pose(bad, "wTc")
+
+
+# ---------------------------------------------------------------- closed forms against scipy
+def _rotations_near(theta_values, seed=0):
+    """Rotation vectors of the given angles about random axes (seeded)."""
+    rng = np.random.default_rng(seed)
+    axes = rng.normal(size=(len(theta_values), 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    return axes * np.asarray(theta_values)[:, None]
+
+
+_ANGLES = np.concatenate(
+    [
+        [0.0, 1e-12, 1e-9, 1e-6, 9.9e-5, 1e-4, 1.01e-4, 1e-3, 0.1, 1.0, 2.0, 3.0],
+        np.pi - np.array([1e-2, 1.01e-3, 1e-3, 0.99e-3, 1e-4, 1e-6, 1e-9, 1e-12]),
+        np.random.default_rng(1).uniform(0, np.pi, 200),
+    ]
+)
+
+
+def test_thetau_and_rodrigues_match_scipy_near_zero_and_pi():
+    from scipy.spatial.transform import Rotation
+
+    for tu in _rotations_near(_ANGLES):
+        R_ref = Rotation.from_rotvec(tu).as_matrix()
+        R = thetau_to_R(tu)
+        np.testing.assert_allclose(R, R_ref, atol=2e-15, rtol=0)
+        got, ref = thetau(R_ref), Rotation.from_matrix(R_ref).as_rotvec()
+        th = np.linalg.norm(ref)
+        if np.pi - th < 1e-7:
+            # at pi, u and -u are the same rotation: compare up to the sign, and the rotation
+            assert min(np.linalg.norm(got - ref), np.linalg.norm(got + ref)) < 1e-7, (tu, got, ref)
+            np.testing.assert_allclose(thetau_to_R(got), R_ref, atol=1e-12)
+        else:
+            np.testing.assert_allclose(got, ref, atol=1e-11, rtol=0)
+
+
+def test_exact_pi_rotations():
+    from scipy.spatial.transform import Rotation
+
+    for axis in np.eye(3).tolist() + [[1, 1, 0], [1, -1, 1], [0, -3, 4]]:
+        u = np.asarray(axis, float) / np.linalg.norm(axis)
+        R = 2 * np.outer(u, u) - np.eye(3)  # rotation by pi about u
+        tu = thetau(R)
+        assert np.isclose(np.linalg.norm(tu), np.pi, atol=1e-12)
+        np.testing.assert_allclose(thetau_to_R(tu), R, atol=1e-12)
+        np.testing.assert_allclose(Rotation.from_rotvec(tu).as_matrix(), R, atol=1e-12)
+
+
+def test_exp_log_match_matrix_exponential_near_zero_and_pi():
+    from scipy.linalg import expm, logm
+
+    rng = np.random.default_rng(2)
+    for w in _rotations_near(_ANGLES[np.pi - 1e-6 > _ANGLES], seed=3):
+        v = np.concatenate([rng.uniform(-1, 1, 3), w])
+        M = np.zeros((4, 4))
+        M[:3, :3] = skew(w)
+        M[:3, 3] = v[:3]
+        T = exp_twist(v)
+        np.testing.assert_allclose(T, expm(M), atol=1e-12)
+        np.testing.assert_allclose(log_T(T), v, atol=1e-7 if np.pi - np.linalg.norm(w) < 1e-3 else 1e-10)
+        if 1e-3 < np.linalg.norm(w) < 3.0:  # logm is accurate away from 0 and pi
+            L = np.real(logm(T))
+            np.testing.assert_allclose(log_T(T), np.concatenate([L[:3, 3], [L[2, 1], L[0, 2], L[1, 0]]]), atol=1e-8)
