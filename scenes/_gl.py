@@ -27,7 +27,7 @@ if not hasattr(np, "infty"):  # pyrender 0.1.45 uses np.infty, removed in numpy 
 
 import pyrender  # noqa: E402
 
-__all__ = ["GLUnavailable", "get_renderer", "gl_available", "pyrender"]
+__all__ = ["GLUnavailable", "get_renderer", "gl_available", "pyrender", "render_color"]
 
 
 class GLUnavailable(RuntimeError):
@@ -88,3 +88,41 @@ def gl_available() -> tuple[bool, str]:
         return True, ""
     except GLUnavailable as exc:
         return False, str(exc)
+
+
+def _read_color_only(inner, scene, flags):
+    """pyrender's ``Renderer._read_main_framebuffer`` without the depth buffer.
+
+    pyrender always blits, reads back and linearizes the depth (a float image as large as
+    the colour one) even when only colour is wanted; this reads the resolved colour only.
+    Returns ``(color (H, W, 3|4) uint8, None)``.
+    """
+    from OpenGL import GL
+
+    width, height = inner._main_fb_dims[0], inner._main_fb_dims[1]
+    GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, inner._main_fb_ms)
+    GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, inner._main_fb)
+    GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
+    GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, inner._main_fb)
+    rgba = bool(flags & pyrender.RenderFlags.RGBA)
+    buf = GL.glReadPixels(0, 0, width, height, GL.GL_RGBA if rgba else GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+    color = np.frombuffer(buf, dtype=np.uint8).reshape((height, width, 4 if rgba else 3))
+    return np.flip(color, axis=0), None
+
+
+def render_color(renderer: pyrender.OffscreenRenderer, scene, flags) -> np.ndarray:
+    """Render ``scene`` and read back the colour image only (no depth readback).
+
+    Falls back to pyrender's full read (colour and depth) where the private renderer state
+    this relies on is missing (another pyrender version).
+    """
+    inner = getattr(renderer, "_renderer", None)
+    if inner is None or not all(hasattr(inner, a) for a in ("_main_fb", "_main_fb_ms", "_read_main_framebuffer")):
+        out = renderer.render(scene, flags=flags)
+        return out[0] if isinstance(out, tuple) else out
+    inner._read_main_framebuffer = lambda sc, fl: _read_color_only(inner, sc, fl)
+    try:
+        color, _ = renderer.render(scene, flags=flags)
+    finally:
+        del inner._read_main_framebuffer  # back to the class's method
+    return color

@@ -16,7 +16,7 @@ import numpy as np
 from vservo.vision import Camera
 
 from . import _gl
-from ._gl import get_renderer, pyrender
+from ._gl import get_renderer, pyrender, render_color
 from ._scene import Scene
 from ._targets import Part
 
@@ -191,12 +191,9 @@ def render(scene: Scene, wTc, camera: Camera | None = None, depth: bool = True) 
     flags = pyrender.RenderFlags.FLAT if scene.shading == "flat" else pyrender.RenderFlags.NONE
     if depth:
         rgb, d = r.render(gl, flags=flags)
-    else:
-        rgb, d = r.render(gl, flags=flags), None
-        if isinstance(rgb, tuple):
-            rgb, d = rgb
-    if d is not None:
         d = _recentre_depth(d)
+    else:  # no depth readback, linearization or re-centring
+        rgb, d = render_color(r, gl, flags), None
     return RenderOutput(np.ascontiguousarray(rgb), d, wTc, camera)
 
 
