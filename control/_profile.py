@@ -104,9 +104,10 @@ def turning_points(abs_kappa: Vec, rtol: float = 1e-9) -> tuple[NDArray[np.bool_
 def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar: float):
     """Maximum-acceleration sweep over nodes 0..N (see module docstring).
 
-    ``ds[c]``: cell lengths (N); ``kap``, ``soft``, ``wtp``: per node (N+1): |kappa|, velocity-only
-    limit on w, and the TP restart value (inf where no TP). Returns (w, src): w per node
-    (inf = no curve alive) and the node index where the curve through each node started.
+    ``ds[c]``, ``kap[c]``: per cell (N): length and the bound of |kappa| over the cell;
+    ``soft``, ``wtp``: per node (N+1): velocity-only limit on w, and the TP restart value (inf
+    where no TP). Returns (w, src): w per node (inf = no curve alive) and the node index where
+    the curve through each node started.
     """
     n = len(ds)
     W = [0.0] * (n + 1)
@@ -118,8 +119,7 @@ def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar:
     inf = math.inf
     for c in range(n):
         if w < inf:
-            k0 = kap[c]
-            k1 = kap[c + 1]
+            k0 = k1 = kap[c]
             h = ds[c]
             z0 = w * k0 / ar
             if z0 > 1.0 + 1e-9:
@@ -201,6 +201,7 @@ class Profile:
     turning_points_u: list
     v_start: float = 0.0
     v_end: float = 0.0
+    kappa_cells: Vec | None = None
     extra: dict = field(default_factory=dict, compare=False)
 
     @property
@@ -233,8 +234,21 @@ class Profile:
 
     @property
     def max_ellipse_ratio(self) -> float:
-        """Maximum of :attr:`ellipse_ratio` (<= 1 for a valid profile)."""
-        return float(self.ellipse_ratio.max())
+        r"""Bound of the ellipse ratio everywhere along the path (<= 1 for a valid profile).
+
+        The larger of :attr:`ellipse_ratio` at the nodes and, per cell, of
+        :math:`(a_t/a_{t,max})^2 + (\max(w_0, w_1)\,\bar\kappa/a_{r,max})^2` with
+        :math:`\bar\kappa` the cell's bound of :math:`|\kappa|` (``kappa_cells``): inside a cell
+        ``w = v^2`` is linear in arc length, so this bounds the ratio between the nodes too.
+        """
+        r = float(self.ellipse_ratio.max())
+        if self.kappa_cells is not None:
+            w = self.v**2
+            cell = (self.a_t_cells / self.at_max) ** 2 + (
+                np.maximum(w[:-1], w[1:]) * self.kappa_cells / self.ar_max
+            ) ** 2
+            r = max(r, float(cell.max()))
+        return r
 
     @property
     def max_wheel_ratio(self) -> float:
@@ -325,6 +339,77 @@ class Profile:
         }
 
 
+#: Curvature samples per cell interior for the cell bound of |kappa| (``_cell_curvature``): with
+#: the nodes, 4 sub-intervals; an interior maximum between samples is missed by O((h/4)^2 kappa''),
+#: under 1e-4 of the ellipse on the test paths (the profile must hold it to 1e-3).
+CELL_SAMPLES = 3
+#: A curvature maximum is reported as a turning point when it stands out from its surroundings
+#: by this fraction of max|kappa| (its prominence): the speed limit sqrt(a_r/|kappa|) of a lower
+#: bump differs by < 0.05 % from its neighbours', below what the profile resolves; the spline
+#: wiggle of dense or rounded samples (1e-12 m on 1e-4 m spacing) is ~1e-4 of max|kappa|.
+TP_PROMINENCE = 1e-3
+
+
+#: ... and by this multiple of the curvature's knot-scale noise, the median |second difference|
+#: of |kappa| over the grid: a smooth curvature has second differences ~kappa'' h^2 (tiny), an
+#: interpolating spline through noisy samples (1e-11 m rounding at 0.16 mm spacing: 27,000
+#: maxima) oscillates node to node with second differences 2-4x its amplitude, so 10x that
+#: median lies above every oscillation and far below a real bump of the curvature.
+TP_NOISE = 10.0
+
+
+def _prominence_threshold(ak: Vec) -> float:
+    """Smallest prominence of a reported turning point: ``TP_PROMINENCE``, ``TP_NOISE`` (see there)."""
+    if ak.size < 3:
+        return 0.0
+    return max(TP_PROMINENCE * float(ak.max()), TP_NOISE * float(np.median(np.abs(np.diff(ak, 2)))))
+
+
+def _cell_curvature(path: Path, u: Vec, ak: Vec) -> Vec:
+    """Bound of |kappa| over each cell (N,): max of the node values and ``CELL_SAMPLES`` interior samples."""
+    tau = np.arange(1, CELL_SAMPLES + 1) / (CELL_SAMPLES + 1)
+    ui = u[:-1, None] + np.diff(u)[:, None] * tau[None, :]
+    inner = np.abs(path.curvature(ui.ravel())).reshape(ui.shape).max(axis=1)
+    return np.maximum(np.maximum(ak[:-1], ak[1:]), inner)
+
+
+def _prominent(ak: Vec, runs: list[tuple[int, int]], delta: float) -> list[tuple[int, int]]:
+    """The maxima ``runs`` of ``ak`` that rise at least ``delta`` above the valleys around them.
+
+    A hysteresis (zig-zag) pass over the maxima: a maximum is kept once the curvature has
+    fallen ``delta`` below it before reaching a higher one; of maxima closer than ``delta``
+    the highest is kept. The path ends count as rising / falling (as in :func:`turning_points`).
+    """
+    if len(runs) < 2 or delta <= 0:
+        return runs
+    starts = np.array([a for a, _ in runs])
+    ends = np.array([b for _, b in runs])
+    # lowest |kappa| between consecutive maxima
+    trough = np.array([ak[b : a + 1].min() for b, a in zip(ends[:-1], starts[1:])])
+    top = ak[starts]
+    keep: list[int] = []
+    up, cand, low = True, 0, math.inf
+    for i in range(1, len(runs)):
+        t = float(trough[i - 1])
+        if up:
+            low = min(low, t)
+            if top[cand] - low >= delta:
+                keep.append(cand)
+                up = False
+            elif top[i] > top[cand]:
+                cand, low = i, math.inf
+                continue
+            else:
+                continue
+        else:
+            low = min(low, t)
+        if top[i] - low >= delta:
+            up, cand, low = True, i, math.inf
+    if up:
+        keep.append(cand)
+    return [runs[i] for i in keep]
+
+
 def _grid(path: Path, ds: float, n_min: int, n_max: int) -> Vec:
     L = path.length
     n = int(np.clip(math.ceil(L / ds), n_min, n_max))
@@ -332,14 +417,14 @@ def _grid(path: Path, ds: float, n_min: int, n_max: int) -> Vec:
     bp = np.asarray(path.breakpoints, float)
     bp = bp[(bp > path.u_min) & (bp < path.u_max)]
     if bp.size:
+        bp = np.unique(bp)
         u = np.union1d(u, bp)
-        # drop nodes closer than 1e-6 of a cell to a breakpoint (keep the breakpoint)
+        # drop nodes closer than 1e-6 of a cell to a breakpoint (keep the breakpoint): the
+        # nearest breakpoint of each node by bisection, O(n log n) time and O(n) memory
         du = (path.u_max - path.u_min) / n
-        keep = np.ones(u.size, bool)
-        near = np.abs(u[:, None] - bp[None, :]).min(axis=1) if bp.size < 2000 else None
-        if near is not None:
-            keep = ~((near > 0) & (near < 1e-6 * du))
-        u = u[keep]
+        j = np.searchsorted(bp, u)
+        near = np.minimum(np.abs(u - bp[np.maximum(j - 1, 0)]), np.abs(u - bp[np.minimum(j, bp.size - 1)]))
+        u = u[~((near > 0) & (near < 1e-6 * du))]
     return u
 
 
@@ -408,8 +493,10 @@ def velocity_profile(
     s = np.concatenate([[0.0], np.cumsum(path._cell_lengths(u))])
     dsc = np.diff(s)
     ak = np.abs(kappa)
+    kc = _cell_curvature(path, u, ak)
+    akn = np.maximum(np.concatenate([[kc[0]], kc]), np.concatenate([kc, [kc[-1]]]))  # per node: its two cells
     with np.errstate(divide="ignore"):
-        w_ell = np.where(ak > 0, ar / ak, np.inf)
+        w_ell = np.where(akn > 0, ar / akn, np.inf)
     w_soft = np.full(u.size, float(v_max) ** 2)
     if wheel is not None:
         w_soft = np.minimum(w_soft, wheel.v_limit(kappa) ** 2)
@@ -417,7 +504,10 @@ def velocity_profile(
     mask, runs = turning_points(ak)
     mask &= ak > 1e-9
     runs = [r for r in runs if ak[r[0]] > 1e-9]
+    # every local maximum restarts the sweeps (a restart never raises the profile, and the curves
+    # need one at each node where they meet the limit); only the real maxima are reported
     w_tp = np.where(mask, w_lim, np.inf)
+    runs = _prominent(ak, runs, _prominence_threshold(ak))
 
     def _why(k: int) -> str:
         lim = {"v_max": float(v_max) ** 2, "ellipse": w_ell[k]}
@@ -426,7 +516,7 @@ def velocity_profile(
         name = min(lim, key=lambda n: lim[n])
         return {
             "v_max": "v_max",
-            "ellipse": f"radial limit sqrt(ar_max/|kappa|) with |kappa|={ak[k]:.4g} 1/m",
+            "ellipse": f"radial limit sqrt(ar_max/|kappa|) with |kappa|={akn[k]:.4g} 1/m",
             "wheel": f"wheel-speed limit with |kappa|={ak[k]:.4g} 1/m",
         }[name]
 
@@ -439,7 +529,7 @@ def velocity_profile(
                 reason=name,
             )
 
-    kl, dl = ak.tolist(), dsc.tolist()
+    kl, dl = kc.tolist(), dsc.tolist()
     Wf, Sf = _sweep(float(v_start) ** 2, dl, kl, w_soft.tolist(), w_tp.tolist(), at, ar)
     Wb, Sb = _sweep(float(v_end) ** 2, dl[::-1], kl[::-1], w_soft[::-1].tolist(), w_tp[::-1].tolist(), at, ar)
     Wf = np.asarray(Wf)
@@ -506,4 +596,5 @@ def velocity_profile(
         turning_points_u=tps,
         v_start=float(v_start),
         v_end=float(v_end),
+        kappa_cells=kc,
     )

@@ -102,3 +102,55 @@ def test_infeasible_start_speed_says_where_and_why():
         velocity_profile(path, at_max=0.1, ar_max=1.0, v_end=1.5)
     with pytest.raises(ValueError, match="at_max: expected a positive"):
         velocity_profile(path, at_max=0.0, ar_max=1.0)
+
+
+def _ellipse_inside_cells(prof, m=16):
+    """The ellipse ratio at m sub-points of every cell: a constant per cell, w = v^2 linear in
+    arc length, kappa of the path itself there (not the solver's bound)."""
+    tau = np.linspace(0.0, 1.0, m + 1)
+    u = prof.u[:-1, None] + tau[None] * np.diff(prof.u)[:, None]
+    s = prof.path.arc_length(u.ravel()).reshape(u.shape)
+    w = prof.v[:-1, None] ** 2 + 2 * prof.a_t_cells[:, None] * (s - prof.s[:-1, None])
+    k = prof.path.curvature(u.ravel()).reshape(u.shape)
+    return (prof.a_t_cells[:, None] / prof.at_max) ** 2 + (np.maximum(w, 0) * k / prof.ar_max) ** 2
+
+
+SHARP = dict(at_max=0.8, ar_max=1.2, v_max=1.5, v_start=0.2, v_end=0.1)
+
+
+@pytest.mark.parametrize("name", [*sorted(CASES), "clothoid-sharp"])
+def test_ellipse_holds_between_the_nodes(name):
+    """The profile must hold the ellipse to 1 + 1e-3 everywhere; the test asks 1 + 1e-4."""
+    make, kw = (clothoid_turn, SHARP) if name == "clothoid-sharp" else CASES[name]
+    prof = velocity_profile(make(), **kw)
+    inside = _ellipse_inside_cells(prof)
+    assert inside.max() <= 1 + 1e-4, (name, inside.max())
+    assert prof.max_ellipse_ratio <= 1 + 1e-9
+    # the reported bound covers what the dense check sees
+    assert inside.max() <= prof.max_ellipse_ratio + 1e-4
+
+
+def _lemniscate(n, decimals=None):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.1
+    d = 1 + np.sin(t) ** 2
+    P = np.column_stack([2 * np.cos(t) / d, 2 * np.sin(t) * np.cos(t) / d])
+    return np.round(P, decimals) if decimals else P
+
+
+def test_dense_samples_report_only_the_real_curvature_maxima():
+    exact = velocity_profile(SplinePath(_lemniscate(30000)), 1.0, 1.5, v_max=1.5)
+    # samples rounded to 1e-11 m: the spline's |kappa| oscillates from knot to knot
+    dense = velocity_profile(SplinePath(_lemniscate(30000, decimals=11)), 1.0, 1.5, v_max=1.5)
+    _, runs = turning_points(np.abs(dense.kappa))
+    assert len(runs) > 5000
+    assert 3 <= len(dense.turning_points_u) <= len(exact.turning_points_u) <= 10
+    # the lobe tip in the middle of the path (t = pi: |kappa| = 3 / a = 1.5 1/m) is one of them
+    mid = dense.path.knots[round((np.pi - 0.1) / (2 * np.pi) * 30000)]
+    u_tp = np.array(dense.turning_points_u)
+    i = int(np.argmin(np.abs(u_tp - mid)))
+    assert abs(u_tp[i] - mid) < 0.01 * dense.path.u_max
+    assert abs(dense.path.curvature([u_tp[i]])[0]) == pytest.approx(1.5, abs=0.02)
+    # every reported one is also a turning point of the exact path (within 1 % of the length)
+    u_ex = np.array(exact.turning_points_u)
+    assert np.all(np.min(np.abs(u_tp[:, None] - u_ex[None, :]), axis=1) < 0.01 * dense.path.u_max)
+    assert abs(dense.traversal_time - exact.traversal_time) / exact.traversal_time < 2e-3
