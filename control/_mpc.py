@@ -41,7 +41,6 @@ import math
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from vservo.vision import Mat, Vec, wrap_angle
 
@@ -278,6 +277,12 @@ class MPCTracker(_TrackerBase):
         return vr * math.cos(e3) + float(u[0]), wr + float(u[1])
 
 
+#: OSQP's absolute and relative tolerance for :class:`QPTracker`: the commands it changes are
+#: ~eps * |q| (< 1e-6 m/s, rad/s at the default weights), far below what the robot resolves;
+#: 1e-8 (the former default) cost ~2x the iterations for no change in the tracking errors.
+QP_EPS = 1e-6
+
+
 class QPTracker(_TrackerBase):
     r"""Constrained tracking-error MPC: the same cost as a QP solved by OSQP, warm-started.
 
@@ -306,7 +311,14 @@ class QPTracker(_TrackerBase):
     a_max, alpha_max : float
         Rate limits [m/s², rad/s²] (default inf: none).
     eps : float
-        OSQP absolute and relative tolerance (default 1e-8; no polishing: OSQP prints from C when polishing is not needed, which would corrupt --json output).
+        OSQP absolute and relative tolerance (default ``QP_EPS``; no polishing: OSQP prints
+        from C when polishing is not needed, which would corrupt --json output).
+
+    Notes
+    -----
+    The Hessian data and the map ``e -> q`` of every step are computed at construction
+    (batched, as :class:`MPCTracker`'s gains); a step updates ``q`` and the bounds, and the
+    Hessian only when it differs from the previous step's (a refactorization in OSQP).
     """
 
     name = "qp"
@@ -322,10 +334,11 @@ class QPTracker(_TrackerBase):
         omega_max: float = 15.0,
         a_max: float = np.inf,
         alpha_max: float = np.inf,
-        eps: float = 1e-8,
+        eps: float = QP_EPS,
         max_iter: int = 4000,
     ):
         import osqp
+        import scipy.sparse as sp
 
         super().__init__(trajectory)
         self.model = PredictionModel(trajectory, horizon, Q, R, Ar)
@@ -340,6 +353,18 @@ class QPTracker(_TrackerBase):
         # upper-triangular pattern of P in CSC order (column-major, rows ascending)
         r_, c_ = np.nonzero(np.tril(np.ones((nU, nU))))
         self._prow, self._pcol = c_, r_  # P[prow, pcol] with prow <= pcol, column-major order
+        # per step: the upper triangle of P = 2 H(k) and the map e -> q(k) = -2 G^T Qbar (Fr - F) e
+        m = self.model
+        self._Px = np.empty((self.n, r_.size))
+        self._Mq = np.empty((self.n, nU, 3))
+        ks = np.arange(self.n)
+        for j in range(0, self.n, 256):  # chunks bound the memory at long horizons
+            F, G = m.build(ks[j : j + 256])
+            self._Px[j : j + 256] = (2.0 * m.hessian(G))[:, self._prow, self._pcol]
+            self._Mq[j : j + 256] = -2.0 * (np.swapaxes(G, -1, -2) @ m.Qbar) @ (m.Fr - F)
+        self._idx = np.arange(h)
+        self._k_P = -1  # step whose Hessian the solver holds
+        self._sp = sp
         self._osqp = osqp
         self._settings = dict(
             verbose=False,
@@ -360,9 +385,11 @@ class QPTracker(_TrackerBase):
         self._solver = None
         self._prev_u = None
         self._prev_U = None
+        self._k_P = -1
 
-    def _setup(self, Pfull, q, l, u):
-        P = sp.csc_matrix((Pfull[self._prow, self._pcol], (self._prow, self._pcol)), shape=Pfull.shape)
+    def _setup(self, Px, q, l, u):
+        nU = 2 * self.h
+        P = self._sp.csc_matrix((Px, (self._prow, self._pcol)), shape=(nU, nU))
         # scipy may reorder; make sure the CSC data order is the one we update with
         P.sort_indices()
         s = self._osqp.OSQP()
@@ -373,14 +400,8 @@ class QPTracker(_TrackerBase):
         """Solve the QP at step ``k``; returns (U_fb (2h,), u_ff (h, 2), e (3,))."""
         k, qr, vr, wr = self._ref(k)
         e = tracking_error(q, qr)
-        m = self.model
-        F, G = m.build([k])
-        F, G = F[0], G[0]
-        H = m.hessian(G[None])[0]
-        Pfull = 2.0 * H
-        d = (m.Fr - F) @ e
-        qv = -2.0 * (G.T @ (m.Qbar @ d))
-        idx = np.minimum(k + np.arange(self.h), self.n - 1)
+        qv = self._Mq[k] @ e
+        idx = np.minimum(k + self._idx, self.n - 1)
         uff = np.column_stack([self._v[idx] * math.cos(e[2]), self._w[idx]])
         lo_in = (-self.umax[None, :] - uff).ravel()
         hi_in = (self.umax[None, :] - uff).ravel()
@@ -396,13 +417,18 @@ class QPTracker(_TrackerBase):
         hi = np.concatenate([hi_in, hi_r])
         lo = np.where(np.isfinite(lo), lo, -1e30)
         hi = np.where(np.isfinite(hi), hi, 1e30)
+        Px = self._Px[k]
         if self._solver is None:
-            self._setup(Pfull, qv, lo, hi)
+            self._setup(Px, qv, lo, hi)
         else:
-            self._solver.update(Px=Pfull[self._prow, self._pcol], q=qv, l=lo, u=hi)
+            if self._k_P != k and not np.array_equal(Px, self._Px[self._k_P]):
+                self._solver.update(Px=Px, q=qv, l=lo, u=hi)  # a new Hessian: OSQP refactors
+            else:
+                self._solver.update(q=qv, l=lo, u=hi)
             if self._prev_U is not None:
                 x0 = np.concatenate([self._prev_U[2:], self._prev_U[-2:]])
                 self._solver.warm_start(x=x0)
+        self._k_P = k
         assert self._solver is not None
         res = self._solver.solve(raise_error=False)
         self.status = str(res.info.status)

@@ -22,9 +22,10 @@ import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from vservo.vision import Mat, Vec
+
+from ._spline import CubicSpline  # scipy.interpolate costs 0.3-0.9 s of start-up: see _spline
 
 __all__ = [
     "Path",

@@ -182,6 +182,15 @@ class PSOTracker(_TrackerBase):
         self._qbar = np.diag(self.model.Qbar)
         self._rbar = np.diag(self.model.Rbar)
         self._qfull = np.allclose(self.model.Qbar, np.diag(self._qbar))
+        Q = self.model.Q
+        self._qdiag = np.diag(Q).copy() if np.array_equal(Q, np.diag(np.diag(Q))) else None
+        # The reference continued past its end along the last (v, omega) (an arc), so that a
+        # horizon running past the trajectory predicts the motion the feedforward keeps
+        # commanding; holding the last pose instead made the robot brake (28 mm at the end).
+        ext = [self._qr[-1]]
+        for _ in range(h):
+            ext.append(unicycle_step(ext[-1], self._v[-1], self._w[-1], trajectory.Ts))
+        self._qr_ext = np.vstack([self._qr, np.asarray(ext[1:])])
         self.reset()
 
     def reset(self) -> None:
@@ -204,30 +213,55 @@ class PSOTracker(_TrackerBase):
 
     def _cost_nonlinear(self, k: int, q, e):
         h, n, Ts = self.h, self.n, self.trajectory.Ts
-        idx = np.minimum(k + np.arange(h + 1), n - 1)
-        qr = self._qr[idx]
-        vr, wr = self._v[idx], self._w[idx]
+        qr = self._qr_ext[k + 1 : k + h + 1]  # reference poses after each step (continued past the end)
+        idx = np.minimum(k + np.arange(h), n - 1)
+        vr, wr = self._v[idx].tolist(), self._w[idx].tolist()
         er = np.empty((h, 3))
         x = e
         for i in range(h):
             x = self.model.Ar @ x
             er[i] = x
         Q, T, rb = self.model.Q, self._T, self._rbar
-        q = np.asarray(q, float)
+        x0, y0, p0 = (float(c) for c in np.asarray(q, float))
+        z0 = complex(x0, y0)
+        e30 = float(e[2])
+        zr = (qr[:, 0] + 1j * qr[:, 1])[:, None]  # reference positions as complex numbers (h, 1)
+        pr = qr[:, 2][:, None]
+        half_ts = 0.5 * Ts
+        vr_ts = [v * Ts for v in vr]
 
         def cost(X):
             U = X @ T  # (P, 2h)
-            P = U.shape[0]
-            Z = np.broadcast_to(q, (P, 3))
-            ei = np.broadcast_to(e, (P, 3))
-            J = (U * U) @ rb
+            P = len(U)
+            E12 = np.empty((h, P), complex)  # e1 + i e2 after each step
+            PH = np.empty((h, P))  # predicted headings
+            z = np.full(P, z0)
+            p = np.full(P, p0)
+            e3 = np.full(P, e30)
             for i in range(h):
-                v = vr[i] * np.cos(ei[:, 2]) + U[:, 2 * i]
-                om = wr[i] + U[:, 2 * i + 1]
-                Z = unicycle_step(Z, v, om, Ts)
-                ei = tracking_error(Z, qr[i + 1])
-                eps = er[i] - ei
-                J = J + np.einsum("pi,ij,pj->p", eps, Q, eps)
+                # one exact unicycle arc under u = u_ff + u_fb (the feedforward on the predicted e3):
+                # the chord is v Ts sin(half)/half along the mean heading p + half, half = om Ts / 2
+                half = (wr[i] + U[:, 2 * i + 1]) * half_ts
+                sinc = np.sin(half)
+                nz = np.abs(half) > 1e-12
+                if nz.all():
+                    sinc /= half
+                else:
+                    sinc = np.divide(sinc, half, out=np.ones(P), where=nz)
+                d = (vr_ts[i] * np.cos(e3) + Ts * U[:, 2 * i]) * sinc
+                z = z + d * np.exp(1j * (p + half))
+                p = p + 2.0 * half
+                PH[i] = p
+                # tracking error in the predicted robot frame: rotate the offset by -p
+                E12[i] = (zr[i] - z) * np.exp(-1j * p)
+                e3 = pr[i] - p  # cos(e3) needs no wrapping; the cost wraps below
+            E3 = np.mod(pr - PH + math.pi, 2.0 * math.pi) - math.pi
+            D = np.stack([er[:, 0, None] - E12.real, er[:, 1, None] - E12.imag, er[:, 2, None] - E3])  # (3, h, P)
+            J = (U * U) @ rb
+            if self._qdiag is not None:
+                J += np.tensordot(self._qdiag, (D * D).sum(axis=1), axes=1)
+            else:
+                J += np.einsum("ihp,ij,jhp->p", D, Q, D)
             return J
 
         return cost

@@ -12,11 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from vservo.vision import Mat, Vec
 
 from ._io import read_csv_columns
+from ._spline import CubicSpline  # scipy.interpolate costs 0.3-0.9 s of start-up: see _spline
 
 __all__ = [
     "Trajectory",

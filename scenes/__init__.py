@@ -9,23 +9,32 @@ Importing ``scenes`` sets ``PYOPENGL_PLATFORM=egl`` (unless already set) before 
 >>> truth = scene.truth(out.wTc)                       # projected ground truth
 """
 
-from ._gl import GLUnavailable, gl_available
-from ._render import RenderOutput, cTgl, render, warm_up
-from ._scene import (
-    Rig,
-    Robot,
-    Scene,
-    Wall,
-    builtin_scenes,
-    line_rho_theta,
-    load_scene,
-    mount_pose,
-    polygon_area_centroid,
-    scene_from_dict,
-    wTr_of,
-)
-from ._spec import SceneError
-from ._targets import TARGET_TYPES, Checker, Dots, Frame, Poster, Region, Tag, Tape, Target
+from typing import TYPE_CHECKING
+
+from vservo.vision._lazy import attach
+
+# The public names, one list: imported for type checkers here, and on first use at run time
+# (PEP 562 __getattr__ below), so importing the package loads no submodule yet.
+if TYPE_CHECKING:
+    from ._gl import GLUnavailable, gl_available
+    from ._render import RenderOutput, cTgl, render, warm_up
+    from ._scene import (
+        Rig,
+        Robot,
+        Scene,
+        Wall,
+        builtin_scenes,
+        line_rho_theta,
+        load_scene,
+        mount_pose,
+        polygon_area_centroid,
+        scene_from_dict,
+        wTr_of,
+    )
+    from ._spec import SceneError
+    from ._targets import TARGET_TYPES, Checker, Dots, Frame, Poster, Region, Tag, Tape, Target
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "GLUnavailable",

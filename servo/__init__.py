@@ -24,51 +24,60 @@ plane_ABC=...)`` (polygon) or ``(xy, Z=...)`` (point set), ``PoseFeature`` (PBVS
 ``FastPointIBVS``.
 """
 
-from ._errors import FeatureLost, ServoError, SingularInteraction, StabilityWarning
-from ._estimation import L_CHOICES, DepthFromMotion, broyden_update, depth_from_motion, depth_from_pose
-from ._fast import FastPointIBVS
-from ._features import (
-    MOMENT_COMPONENTS,
-    Feature,
-    FeatureSet,
-    Hybrid25DFeature,
-    LineFeature,
-    MomentFeature,
-    PointFeature,
-    PoseFeature,
-    line_from_points,
-    plane_inverse_depth,
-    point_interaction,
-    point_set_moments,
-    polygon_moments,
-    thetau_interaction,
-)
-from ._laws import (
-    IBVS,
-    PBVS,
-    AdaptiveGain,
-    Hybrid25D,
-    PosturePBVS,
-    ServoStep,
-    SwitchingIBVSPBVS,
-    continuous_start,
-    pinv_checked,
-    robot_pose_error,
-    stability_margin,
-)
-from ._robots import (
-    R_ROBOT_CAMERA_FORWARD,
-    FreeCamera,
-    Unicycle,
-    camera_mount,
-    check_visibility,
-    saturate,
-    unicycle_jacobian,
-    unicycle_rJq,
-    visibility,
-    wheel_speeds,
-)
-from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
+from typing import TYPE_CHECKING
+
+from vservo.vision._lazy import attach
+
+# The public names, one list: imported for type checkers here, and on first use at run time
+# (PEP 562 __getattr__ below), so importing the package loads no submodule yet.
+if TYPE_CHECKING:
+    from ._errors import FeatureLost, ServoError, SingularInteraction, StabilityWarning
+    from ._estimation import L_CHOICES, DepthFromMotion, broyden_update, depth_from_motion, depth_from_pose
+    from ._fast import FastPointIBVS
+    from ._features import (
+        MOMENT_COMPONENTS,
+        Feature,
+        FeatureSet,
+        Hybrid25DFeature,
+        LineFeature,
+        MomentFeature,
+        PointFeature,
+        PoseFeature,
+        line_from_points,
+        plane_inverse_depth,
+        point_interaction,
+        point_set_moments,
+        polygon_moments,
+        thetau_interaction,
+    )
+    from ._laws import (
+        IBVS,
+        PBVS,
+        AdaptiveGain,
+        Hybrid25D,
+        PosturePBVS,
+        ServoStep,
+        SwitchingIBVSPBVS,
+        continuous_start,
+        pinv_checked,
+        robot_pose_error,
+        stability_margin,
+    )
+    from ._robots import (
+        R_ROBOT_CAMERA_FORWARD,
+        FreeCamera,
+        Unicycle,
+        camera_mount,
+        check_visibility,
+        saturate,
+        unicycle_jacobian,
+        unicycle_rJq,
+        visibility,
+        wheel_speeds,
+    )
+    from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     # errors

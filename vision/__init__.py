@@ -3,53 +3,62 @@
 Imports nothing else of vservo: usable alone.
 """
 
-from ._camera import CalibrationError, Camera, load_camera, save_camera
-from ._dots import DotSet, circle_centre, detect_dots, ellipse_conic
-from ._geometry import (
-    SE3,
-    Mat,
-    Vec,
-    as_pose,
-    exp_twist,
-    inv_T,
-    log_T,
-    make_T,
-    rot_x,
-    rot_y,
-    rot_z,
-    skew,
-    thetau,
-    thetau_to_R,
-    twist_transform,
-    wrap_angle,
-)
-from ._image import as_gray, check_image
-from ._keypoints import KeypointMatcher, KeypointMatches, detect_keypoints
-from ._klt import KLTTracker, TrackState
-from ._lines import LineMatch, LineSet, detect_lines, line_from_points, match_lines, nearest_representative
-from ._measurement import (
-    Measurement,
-    associate_nearest,
-    keypoint_reference,
-    measure_dots,
-    measure_keypoints,
-    measure_lines,
-    measure_regions,
-    measure_tags,
-    predict_uv,
-)
-from ._pose import (
-    HomographySolution,
-    PnPResult,
-    PoseSolution,
-    decompose_homography,
-    estimate_homography,
-    solve_pnp,
-    solve_pnp_tag,
-    tag_object_points,
-)
-from ._regions import Region, match_regions, normalized_area_features, segment_regions
-from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids
+from typing import TYPE_CHECKING
+
+from ._lazy import attach
+
+# The public names, one list: imported for type checkers here, and on first use at run time
+# (PEP 562 __getattr__ below), so importing the package loads no submodule yet.
+if TYPE_CHECKING:
+    from ._camera import CalibrationError, Camera, load_camera, save_camera
+    from ._dots import DotSet, circle_centre, detect_dots, ellipse_conic
+    from ._geometry import (
+        SE3,
+        Mat,
+        Vec,
+        as_pose,
+        exp_twist,
+        inv_T,
+        log_T,
+        make_T,
+        rot_x,
+        rot_y,
+        rot_z,
+        skew,
+        thetau,
+        thetau_to_R,
+        twist_transform,
+        wrap_angle,
+    )
+    from ._image import as_gray, check_image
+    from ._keypoints import KeypointMatcher, KeypointMatches, detect_keypoints
+    from ._klt import KLTTracker, TrackState
+    from ._lines import LineMatch, LineSet, detect_lines, line_from_points, match_lines, nearest_representative
+    from ._measurement import (
+        Measurement,
+        associate_nearest,
+        keypoint_reference,
+        measure_dots,
+        measure_keypoints,
+        measure_lines,
+        measure_regions,
+        measure_tags,
+        predict_uv,
+    )
+    from ._pose import (
+        HomographySolution,
+        PnPResult,
+        PoseSolution,
+        decompose_homography,
+        estimate_homography,
+        solve_pnp,
+        solve_pnp_tag,
+        tag_object_points,
+    )
+    from ._regions import Region, match_regions, normalized_area_features, segment_regions
+    from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "SE3",

@@ -7,6 +7,7 @@ from vservo.control import (
     MPCTracker,
     PSOTracker,
     QPTracker,
+    Trajectory,
     builtin_trajectory,
     error_dynamics,
     error_jacobians,
@@ -149,3 +150,30 @@ def test_qp_respects_input_and_rate_limits(fig8):
     du = np.abs(np.diff(res.u, axis=0)) / traj.Ts
     assert du[:, 0].max() <= 1.0 * (1 + 1e-3) and du[:, 1].max() <= 10.0 * (1 + 1e-3)
     assert res.max_position_error_after(15.0) < 2e-3
+
+
+def _tail(traj, n):
+    """The last n samples of a trajectory (it ends moving: figure8 stops at v = 0.33 m/s)."""
+    k0 = len(traj) - n
+    return Trajectory(
+        t=traj.t[k0:] - traj.t[k0],
+        x=traj.x[k0:],
+        y=traj.y[k0:],
+        phi=traj.phi[k0:],
+        v=traj.v[k0:],
+        omega=traj.omega[k0:],
+        a=traj.a[k0:],
+        alpha=traj.alpha[k0:],
+        Ts=traj.Ts,
+        name="tail",
+    )
+
+
+def test_nonlinear_pso_does_not_brake_where_the_horizon_runs_past_the_end(fig8):
+    """Clamping the reference to its last pose made the robot brake: 28 mm on the last sample."""
+    traj, _ = fig8
+    sub = _tail(traj, 120)
+    ctl = PSOTracker(sub, horizon=10, constant_control=True, nonlinear=True, n_particles=20, iterations=10, seed=0)
+    res = track(sub, ctl, sub.q[0])
+    assert np.hypot(*res.e[-1, :2]) < 1e-3
+    assert np.hypot(res.e[-20:, 0], res.e[-20:, 1]).max() < 1e-3
