@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from vservo.servo.app._pipeline import FeatureModel, ServoConfig, StepState, _border_weights, servo_step
+from vservo.servo.app._pipeline import FeatureModel, ServoConfig, StepState, servo_step
+from vservo.servo.kinds import border_weights
 
 pytestmark = pytest.mark.render
 
@@ -83,12 +84,17 @@ def test_border_weights():
 
     cam = Camera(500, 500, 319.5, 239.5, 640, 480)
     uv = np.array([[320.0, 240.0], [-0.5, 240.0], [7.0, 240.0], [320.0, 479.5 - 15.0], [np.nan, np.nan]])
-    w = _border_weights(uv, cam, 15.0)
+    w = border_weights(uv, cam, 15.0)
     np.testing.assert_allclose(w, [1.0, 0.0, 7.5 / 15.0, 1.0, 0.0], atol=1e-12)
 
 
 def test_config_round_trip():
-    cfg = ServoConfig(scheme="hybrid", features="tags", gain=(3.0, 0.5, 20.0), rTc=tuple(map(tuple, np.eye(4))))
+    from vservo.control import CameraMount, DiffDrive
+
+    robot = DiffDrive(
+        r=0.04, b=0.25, omega_wheel_max=15.0, v_max=0.4, omega_max=1.0, mount=CameraMount((0.1, 0.0, 0.3), 0.1)
+    )
+    cfg = ServoConfig(scheme="hybrid", features="tags", gain=(3.0, 0.5, 20.0), robot=robot)
     assert ServoConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match=r"\[servo\]\.bogus: unknown key"):
         ServoConfig.from_dict({**cfg.to_dict(), "bogus": 1})
