@@ -101,13 +101,29 @@ def turning_points(abs_kappa: Vec, rtol: float = 1e-9) -> tuple[NDArray[np.bool_
     return mask, runs
 
 
-def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar: float):
+def _max_accel(a: float, w: float, h: float, b: float, inv_at2: float) -> float:
+    """The largest constant ``a'' <= a`` keeping the ellipse at a point ``h`` into the cell with
+    ``|kappa|/a_r = b``: ``(a''/a_t)^2 + ((w + 2 a'' h) b)^2 <= 1`` (``a`` itself if it holds)."""
+    z = (w + 2.0 * a * h) * b
+    if a * a * inv_at2 + z * z <= 1.0:
+        return a
+    b2 = b * b
+    A = inv_at2 + 4.0 * b2 * h * h
+    B = 4.0 * b2 * w * h
+    C = (b * w) ** 2 - 1.0
+    disc = B * B - 4.0 * A * C
+    return min(a, (-B + math.sqrt(disc if disc > 0.0 else 0.0)) / (2.0 * A))
+
+
+def _sweep(w0: float, ds: list, kap: list, kin: list, hin: list, soft: list, wtp: list, at: float, ar: float):
     """Maximum-acceleration sweep over nodes 0..N (see module docstring).
 
-    ``ds[c]``, ``kap[c]``: per cell (N): length and the bound of |kappa| over the cell;
-    ``soft``, ``wtp``: per node (N+1): velocity-only limit on w, and the TP restart value (inf
-    where no TP). Returns (w, src): w per node (inf = no curve alive) and the node index where
-    the curve through each node started.
+    ``ds[c]``: cell lengths (N); ``kap``, ``soft``, ``wtp``: per node (N+1): |kappa|, velocity-only
+    limit on w, and the TP restart value (inf where no TP); ``kin[3c:3c+3]``, ``hin[3c:3c+3]``:
+    |kappa| at the cell's interior samples and their distance from the cell's start. The
+    constant acceleration of a cell holds the ellipse at both ends and at the interior
+    samples. Returns (w, src): w per node (inf = no curve alive) and the node index where the
+    curve through each node started.
     """
     n = len(ds)
     W = [0.0] * (n + 1)
@@ -117,27 +133,23 @@ def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar:
     W[0] = w
     inv_at2 = 1.0 / (at * at)
     inf = math.inf
+    inv_ar = 1.0 / ar
     for c in range(n):
         if w < inf:
-            k0 = k1 = kap[c]
             h = ds[c]
-            z0 = w * k0 / ar
+            z0 = w * kap[c] * inv_ar
             if z0 > 1.0 + 1e-9:
                 w = inf
             else:
-                a = at * math.sqrt(max(0.0, 1.0 - z0 * z0))
-                b = k1 / ar
+                b = kap[c + 1] * inv_ar
                 C = (b * w) ** 2 - 1.0
                 if C > 1e-12:
                     w = inf
                 else:
-                    b2 = b * b
-                    A = inv_at2 + 4.0 * b2 * h * h
-                    B = 4.0 * b2 * w * h
-                    disc = B * B - 4.0 * A * C
-                    a_end = (-B + math.sqrt(disc if disc > 0.0 else 0.0)) / (2.0 * A)
-                    if a_end < a:
-                        a = a_end
+                    a = _max_accel(at * math.sqrt(max(0.0, 1.0 - z0 * z0)), w, h, b, inv_at2)
+                    j = 3 * c
+                    for i in (j, j + 1, j + 2):
+                        a = _max_accel(a, w, hin[i], kin[i] * inv_ar, inv_at2)
                     if a < 0.0:
                         a = 0.0
                     w = w + 2.0 * a * h
@@ -201,7 +213,8 @@ class Profile:
     turning_points_u: list
     v_start: float = 0.0
     v_end: float = 0.0
-    kappa_cells: Vec | None = None
+    kappa_samples: Mat | None = None
+    s_samples: Mat | None = None
     extra: dict = field(default_factory=dict, compare=False)
 
     @property
@@ -234,20 +247,17 @@ class Profile:
 
     @property
     def max_ellipse_ratio(self) -> float:
-        r"""Bound of the ellipse ratio everywhere along the path (<= 1 for a valid profile).
+        """Largest ellipse ratio at the nodes and inside the cells (<= 1 for a valid profile).
 
-        The larger of :attr:`ellipse_ratio` at the nodes and, per cell, of
-        :math:`(a_t/a_{t,max})^2 + (\max(w_0, w_1)\,\bar\kappa/a_{r,max})^2` with
-        :math:`\bar\kappa` the cell's bound of :math:`|\kappa|` (``kappa_cells``): inside a cell
-        ``w = v^2`` is linear in arc length, so this bounds the ratio between the nodes too.
+        Inside a cell ``w = v^2`` is linear in arc length (constant a_t); the ratio is evaluated
+        there at the interior samples ``s_samples`` with |kappa| ``kappa_samples`` (``CELL_SAMPLES``
+        per cell), the points where the solver holds it, besides :attr:`ellipse_ratio` at the nodes.
         """
         r = float(self.ellipse_ratio.max())
-        if self.kappa_cells is not None:
-            w = self.v**2
-            cell = (self.a_t_cells / self.at_max) ** 2 + (
-                np.maximum(w[:-1], w[1:]) * self.kappa_cells / self.ar_max
-            ) ** 2
-            r = max(r, float(cell.max()))
+        if self.kappa_samples is not None and self.s_samples is not None:
+            w = self.v[:-1, None] ** 2 + 2.0 * self.a_t_cells[:, None] * (self.s_samples - self.s[:-1, None])
+            inner = (self.a_t_cells[:, None] / self.at_max) ** 2 + (w * self.kappa_samples / self.ar_max) ** 2
+            r = max(r, float(inner.max()))
         return r
 
     @property
@@ -339,9 +349,9 @@ class Profile:
         }
 
 
-#: Curvature samples per cell interior for the cell bound of |kappa| (``_cell_curvature``): with
-#: the nodes, 4 sub-intervals; an interior maximum between samples is missed by O((h/4)^2 kappa''),
-#: under 1e-4 of the ellipse on the test paths (the profile must hold it to 1e-3).
+#: Interior samples per cell where the sweeps also hold the ellipse (``_cell_curvature``): with
+#: the nodes, 4 sub-intervals; between samples the ratio can exceed 1 by O((h/4)^2 kappa''),
+#: under 1e-4 on the test paths (the profile must hold it to 1e-3).
 CELL_SAMPLES = 3
 #: A curvature maximum is reported as a turning point when it stands out from its surroundings
 #: by this fraction of max|kappa| (its prominence): the speed limit sqrt(a_r/|kappa|) of a lower
@@ -365,12 +375,16 @@ def _prominence_threshold(ak: Vec) -> float:
     return max(TP_PROMINENCE * float(ak.max()), TP_NOISE * float(np.median(np.abs(np.diff(ak, 2)))))
 
 
-def _cell_curvature(path: Path, u: Vec, ak: Vec) -> Vec:
-    """Bound of |kappa| over each cell (N,): max of the node values and ``CELL_SAMPLES`` interior samples."""
+def _cell_curvature(path: Path, u: Vec, ak: Vec, s: Vec) -> tuple[Vec, Mat, Mat]:
+    """Per cell: the bound of |kappa| (N,) over the nodes and ``CELL_SAMPLES`` interior samples,
+    |kappa| at those samples (N, CELL_SAMPLES) and their arc length (N, CELL_SAMPLES)."""
     tau = np.arange(1, CELL_SAMPLES + 1) / (CELL_SAMPLES + 1)
     ui = u[:-1, None] + np.diff(u)[:, None] * tau[None, :]
-    inner = np.abs(path.curvature(ui.ravel())).reshape(ui.shape).max(axis=1)
-    return np.maximum(np.maximum(ak[:-1], ak[1:]), inner)
+    k_in = np.abs(path.curvature(ui.ravel())).reshape(ui.shape)
+    # arc length of the samples: the cells' own lengths split by the same sub-cells
+    si = np.asarray(path.arc_length(ui.ravel()), float).reshape(ui.shape)
+    si = np.clip(si - np.asarray(path.arc_length(u[:-1]), float)[:, None] + s[:-1, None], s[:-1, None], s[1:, None])
+    return np.maximum(np.maximum(ak[:-1], ak[1:]), k_in.max(axis=1)), k_in, si
 
 
 def _prominent(ak: Vec, runs: list[tuple[int, int]], delta: float) -> list[tuple[int, int]]:
@@ -493,10 +507,9 @@ def velocity_profile(
     s = np.concatenate([[0.0], np.cumsum(path._cell_lengths(u))])
     dsc = np.diff(s)
     ak = np.abs(kappa)
-    kc = _cell_curvature(path, u, ak)
-    akn = np.maximum(np.concatenate([[kc[0]], kc]), np.concatenate([kc, [kc[-1]]]))  # per node: its two cells
+    kc, k_in, s_in = _cell_curvature(path, u, ak, s)
     with np.errstate(divide="ignore"):
-        w_ell = np.where(akn > 0, ar / akn, np.inf)
+        w_ell = np.where(ak > 0, ar / ak, np.inf)
     w_soft = np.full(u.size, float(v_max) ** 2)
     if wheel is not None:
         w_soft = np.minimum(w_soft, wheel.v_limit(kappa) ** 2)
@@ -505,8 +518,12 @@ def velocity_profile(
     mask &= ak > 1e-9
     runs = [r for r in runs if ak[r[0]] > 1e-9]
     # every local maximum restarts the sweeps (a restart never raises the profile, and the curves
-    # need one at each node where they meet the limit); only the real maxima are reported
-    w_tp = np.where(mask, w_lim, np.inf)
+    # need one at each node where they meet the limit); only the real maxima are reported. The
+    # restart speed also holds in the two adjacent cells (a maximum between the nodes), so that
+    # the sweeps can leave the turning point at constant speed.
+    akn = np.maximum(np.concatenate([[kc[0]], kc]), np.concatenate([kc, [kc[-1]]]))
+    with np.errstate(divide="ignore"):
+        w_tp = np.where(mask, np.minimum(np.where(akn > 0, ar / akn, np.inf), w_soft), np.inf)
     runs = _prominent(ak, runs, _prominence_threshold(ak))
 
     def _why(k: int) -> str:
@@ -516,7 +533,7 @@ def velocity_profile(
         name = min(lim, key=lambda n: lim[n])
         return {
             "v_max": "v_max",
-            "ellipse": f"radial limit sqrt(ar_max/|kappa|) with |kappa|={akn[k]:.4g} 1/m",
+            "ellipse": f"radial limit sqrt(ar_max/|kappa|) with |kappa|={ak[k]:.4g} 1/m",
             "wheel": f"wheel-speed limit with |kappa|={ak[k]:.4g} 1/m",
         }[name]
 
@@ -529,9 +546,31 @@ def velocity_profile(
                 reason=name,
             )
 
-    kl, dl = kc.tolist(), dsc.tolist()
-    Wf, Sf = _sweep(float(v_start) ** 2, dl, kl, w_soft.tolist(), w_tp.tolist(), at, ar)
-    Wb, Sb = _sweep(float(v_end) ** 2, dl[::-1], kl[::-1], w_soft[::-1].tolist(), w_tp[::-1].tolist(), at, ar)
+    kl, dl = ak.tolist(), dsc.tolist()
+    h_in = s_in - s[:-1, None]  # interior samples' distance from the cell start, forward (N, 3)
+    Wf, Sf = _sweep(
+        float(v_start) ** 2,
+        dl,
+        kl,
+        k_in.ravel().tolist(),
+        h_in.ravel().tolist(),
+        w_soft.tolist(),
+        w_tp.tolist(),
+        at,
+        ar,
+    )
+    h_back = (s[1:, None] - s_in)[::-1, ::-1]  # backwards: from the cell's end, samples reversed
+    Wb, Sb = _sweep(
+        float(v_end) ** 2,
+        dl[::-1],
+        kl[::-1],
+        k_in[::-1, ::-1].ravel().tolist(),
+        h_back.ravel().tolist(),
+        w_soft[::-1].tolist(),
+        w_tp[::-1].tolist(),
+        at,
+        ar,
+    )
     Wf = np.asarray(Wf)
     Wb = np.asarray(Wb)[::-1]
     Sb = (u.size - 1) - np.asarray(Sb)[::-1]
@@ -596,5 +635,6 @@ def velocity_profile(
         turning_points_u=tps,
         v_start=float(v_start),
         v_end=float(v_end),
-        kappa_cells=kc,
+        kappa_samples=k_in,
+        s_samples=s_in,
     )
