@@ -225,7 +225,7 @@ class SplinePath(Path):
 
     def derivatives(self, u, order: int = 2) -> list[Mat]:
         u = np.asarray(u, dtype=float)
-        return [self._cs(u, nu) for nu in range(order + 1)]
+        return self._cs.derivatives(u, order)
 
 
 class HermitePath(Path):

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from vservo.vision import Vec
+from vservo.vision import Mat, Vec
 
 from ._paths import Path
 from ._robot import DiffDrive
@@ -115,15 +115,18 @@ def _max_accel(a: float, w: float, h: float, b: float, inv_at2: float) -> float:
     return min(a, (-B + math.sqrt(disc if disc > 0.0 else 0.0)) / (2.0 * A))
 
 
-def _sweep(w0: float, ds: list, kap: list, kin: list, hin: list, soft: list, wtp: list, at: float, ar: float):
+def _sweep(
+    w0: float, ds: list, kap: list, flag: list, kin: list, hin: list, soft: list, wtp: list, at: float, ar: float
+):
     """Maximum-acceleration sweep over nodes 0..N (see module docstring).
 
     ``ds[c]``: cell lengths (N); ``kap``, ``soft``, ``wtp``: per node (N+1): |kappa|, velocity-only
     limit on w, and the TP restart value (inf where no TP); ``kin[3c:3c+3]``, ``hin[3c:3c+3]``:
-    |kappa| at the cell's interior samples and their distance from the cell's start. The
-    constant acceleration of a cell holds the ellipse at both ends and at the interior
-    samples. Returns (w, src): w per node (inf = no curve alive) and the node index where the
-    curve through each node started.
+    |kappa|/a_r at the interior samples of cell c and their distance from its start, checked
+    where ``flag[c]`` (see :func:`_inner_checks`). The constant acceleration of a cell holds
+    the ellipse at both ends and at the samples. Returns
+    (w, src): w per node (inf = no curve alive) and the node index where the curve through
+    each node started.
     """
     n = len(ds)
     W = [0.0] * (n + 1)
@@ -146,10 +149,18 @@ def _sweep(w0: float, ds: list, kap: list, kin: list, hin: list, soft: list, wtp
                 if C > 1e-12:
                     w = inf
                 else:
-                    a = _max_accel(at * math.sqrt(max(0.0, 1.0 - z0 * z0)), w, h, b, inv_at2)
-                    j = 3 * c
-                    for i in (j, j + 1, j + 2):
-                        a = _max_accel(a, w, hin[i], kin[i] * inv_ar, inv_at2)
+                    a = at * math.sqrt(max(0.0, 1.0 - z0 * z0))
+                    z = (w + 2.0 * a * h) * b
+                    if a * a * inv_at2 + z * z > 1.0:  # the end binds (checked inline: the common case)
+                        a = _max_accel(a, w, h, b, inv_at2)
+                    if flag[c]:
+                        for i in range(3 * c, 3 * c + 3):
+                            bj = kin[i]
+                            if bj > b:  # a sample below the end's |kappa| is implied by the end
+                                hj = hin[i]
+                                z = (w + 2.0 * a * hj) * bj
+                                if a * a * inv_at2 + z * z > 1.0:
+                                    a = _max_accel(a, w, hj, bj, inv_at2)
                     if a < 0.0:
                         a = 0.0
                     w = w + 2.0 * a * h
@@ -165,6 +176,17 @@ def _sweep(w0: float, ds: list, kap: list, kin: list, hin: list, soft: list, wtp
         W[k] = w
         S[k] = src
     return W, S
+
+
+def _inner_checks(k_in: Mat, h_in: Mat, k_end: Vec, ar: float) -> tuple[list, list, list]:
+    """The sweep's per-cell interior data (sweep order): ``flag`` (N,), ``|kappa|/a_r`` (3N,), distances (3N,).
+
+    Within a cell the sweep's w is non-decreasing from the start (a >= 0), so a sample whose
+    |kappa| is at most the cell end's is implied by the end's ellipse (smaller w times smaller
+    |kappa|): ``flag[c]`` marks the cells with a sample above their end's |kappa|.
+    """
+    flag = (k_in > k_end[:, None]).any(axis=1)
+    return flag.tolist(), (k_in / ar).ravel().tolist(), h_in.ravel().tolist()
 
 
 @dataclass(frozen=True, eq=False)
@@ -377,13 +399,16 @@ def _prominence_threshold(ak: Vec) -> float:
 
 def _cell_curvature(path: Path, u: Vec, ak: Vec, s: Vec) -> tuple[Vec, Mat, Mat]:
     """Per cell: the bound of |kappa| (N,) over the nodes and ``CELL_SAMPLES`` interior samples,
-    |kappa| at those samples (N, CELL_SAMPLES) and their arc length (N, CELL_SAMPLES)."""
+    |kappa| at those samples (N, CELL_SAMPLES) and their arc length (N, CELL_SAMPLES).
+
+    The samples split each cell uniformly in ``u``; their arc length is taken proportional
+    within the cell (the parametric speed varies by O(h) over a cell: the error is O(h^2),
+    a shift of the check point, not of the constraint).
+    """
     tau = np.arange(1, CELL_SAMPLES + 1) / (CELL_SAMPLES + 1)
     ui = u[:-1, None] + np.diff(u)[:, None] * tau[None, :]
     k_in = np.abs(path.curvature(ui.ravel())).reshape(ui.shape)
-    # arc length of the samples: the cells' own lengths split by the same sub-cells
-    si = np.asarray(path.arc_length(ui.ravel()), float).reshape(ui.shape)
-    si = np.clip(si - np.asarray(path.arc_length(u[:-1]), float)[:, None] + s[:-1, None], s[:-1, None], s[1:, None])
+    si = s[:-1, None] + np.diff(s)[:, None] * tau[None, :]
     return np.maximum(np.maximum(ak[:-1], ak[1:]), k_in.max(axis=1)), k_in, si
 
 
@@ -548,29 +573,11 @@ def velocity_profile(
 
     kl, dl = ak.tolist(), dsc.tolist()
     h_in = s_in - s[:-1, None]  # interior samples' distance from the cell start, forward (N, 3)
-    Wf, Sf = _sweep(
-        float(v_start) ** 2,
-        dl,
-        kl,
-        k_in.ravel().tolist(),
-        h_in.ravel().tolist(),
-        w_soft.tolist(),
-        w_tp.tolist(),
-        at,
-        ar,
-    )
-    h_back = (s[1:, None] - s_in)[::-1, ::-1]  # backwards: from the cell's end, samples reversed
-    Wb, Sb = _sweep(
-        float(v_end) ** 2,
-        dl[::-1],
-        kl[::-1],
-        k_in[::-1, ::-1].ravel().tolist(),
-        h_back.ravel().tolist(),
-        w_soft[::-1].tolist(),
-        w_tp[::-1].tolist(),
-        at,
-        ar,
-    )
+    inner_f = _inner_checks(k_in, h_in, ak[1:], ar)
+    # backwards the cells are crossed from their end: samples reversed, distances from the end
+    inner_b = _inner_checks(k_in[::-1, ::-1], (s[1:, None] - s_in)[::-1, ::-1], ak[:-1][::-1], ar)
+    Wf, Sf = _sweep(float(v_start) ** 2, dl, kl, *inner_f, w_soft.tolist(), w_tp.tolist(), at, ar)
+    Wb, Sb = _sweep(float(v_end) ** 2, dl[::-1], kl[::-1], *inner_b, w_soft[::-1].tolist(), w_tp[::-1].tolist(), at, ar)
     Wf = np.asarray(Wf)
     Wb = np.asarray(Wb)[::-1]
     Sb = (u.size - 1) - np.asarray(Sb)[::-1]

@@ -67,8 +67,10 @@ class CubicSpline:
             h = np.diff(x)[:, None]
             m = np.diff(Y, axis=0) / h
             s0, s1 = s[:-1], s[1:]
-            # coefficients per interval, highest power first: (4, N-1, D)
-            self._c = np.stack([(s0 + s1 - 2 * m) / h**2, (3 * m - 2 * s0 - s1) / h, s0, Y[:-1]])
+            # coefficients per interval, highest power first, one row per interval: (N-1, 4, D)
+            self._c = np.ascontiguousarray(
+                np.stack([(s0 + s1 - 2 * m) / h**2, (3 * m - 2 * s0 - s1) / h, s0, Y[:-1]], axis=1)
+            )
         else:  # other boundary conditions: scipy's implementation
             from scipy.interpolate import CubicSpline as _Scipy
 
@@ -115,17 +117,26 @@ class CubicSpline:
             raise ValueError(f"nu: expected a derivative order 0..3, got {nu!r}")
         if self._scipy is not None:
             return self._scipy(x_new, nu)
+        return self.derivatives(x_new, nu)[nu]
+
+    def derivatives(self, x_new, order: int = 2) -> list[Mat]:
+        """``[y, y', ..., y^(order)]`` at ``x_new`` (one interval search for all orders)."""
+        if order not in (0, 1, 2, 3):
+            raise ValueError(f"order: expected 0..3, got {order!r}")
+        if self._scipy is not None:
+            return [self._scipy(x_new, nu) for nu in range(order + 1)]
         xq = np.asarray(x_new, dtype=float)
         flat = xq.reshape(-1)
         i = np.clip(np.searchsorted(self.x, flat, side="right") - 1, 0, self.x.size - 2)
         t = (flat - self.x[i])[:, None]
-        a, b, c, d = (self._c[k, i] for k in range(4))
-        if nu == 0:
-            out = ((a * t + b) * t + c) * t + d
-        elif nu == 1:
-            out = (3 * a * t + 2 * b) * t + c
-        elif nu == 2:
-            out = 6 * a * t + 2 * b
-        else:
-            out = 6 * a + 0 * t
-        return out.reshape(xq.shape + self._tail)
+        C = self._c[i]  # one gather: (n, 4, D)
+        a, b, c, d = C[:, 0], C[:, 1], C[:, 2], C[:, 3]
+        out = [((a * t + b) * t + c) * t + d]
+        if order >= 1:
+            out.append((3.0 * a * t + 2.0 * b) * t + c)
+        if order >= 2:
+            out.append(6.0 * a * t + 2.0 * b)
+        if order >= 3:
+            out.append(6.0 * a + 0.0 * t)
+        shape = xq.shape + self._tail
+        return [o.reshape(shape) for o in out]

@@ -111,10 +111,10 @@ def main(argv=None) -> int:
         peer = _toppra_case(path, kw["at_max"], kw["ar_max"], v_max, wheel_dd)
         out = {}
 
-        def ours(path=path, kw=kw, wheel=wheel):
+        def ours(path=path, kw=kw, wheel=wheel, out=out):
             out["ours"] = velocity_profile(path, wheel=wheel, **kw).traversal_time
 
-        def toppra_run(peer=peer):
+        def toppra_run(peer=peer, out=out):
             out["peer"] = peer()
 
         t = _peers.alternate({"ours": ours, "peer": toppra_run}, args.rounds)
