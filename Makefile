@@ -71,5 +71,21 @@ bench: $(STAMP)
 	$(BIN)/python bench/teach.py
 	$(BIN)/python bench/replay.py
 
+# Peer comparisons (bench/peers): a separate environment with the peer libraries beside
+# vservo's own dependencies; vservo itself is imported from the tree (--tree), so BASE=DIR
+# (another checkout) gives the "before" column: make bench-peers BASE=../base
+VENVPEERS := .venv-peers
+STAMPPEERS := $(VENVPEERS)/.installed
+$(STAMPPEERS): pyproject.toml constraints.txt bench/peers/requirements.txt
+	@test -x $(VENVPEERS)/bin/python || $(PYTHON) -m venv $(VENVPEERS)
+	$(VENVPEERS)/bin/python -m pip install -q --upgrade pip
+	$(VENVPEERS)/bin/python -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["dependencies"]))' > $(VENVPEERS)/deps.txt
+	$(VENVPEERS)/bin/python -m pip install -q -c constraints.txt -r $(VENVPEERS)/deps.txt -r bench/peers/requirements.txt
+	$(VENVPEERS)/bin/python -m pip install -q --no-deps machinevision-toolbox-python==2.4.1
+	@touch $(STAMPPEERS)
+
+bench-peers: $(STAMPPEERS)
+	$(VENVPEERS)/bin/python bench/peers/run.py $(if $(BASE),--base $(BASE))
+
 clean:
-	rm -rf $(VENV) $(VENV313) runs build .pytest_cache .hypothesis .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(VENV313) $(VENVPEERS) runs build .pytest_cache .hypothesis .mypy_cache .ruff_cache
