@@ -42,8 +42,29 @@ def views(n: int, seed: int = 0):
     return out
 
 
+def permutation_peer(P, uv, cam):
+    """The search localize_points replaced (vservo before issue 10): every ordered choice of K of
+    the N blobs, one IPPE PnP each, the least reprojection error wins."""
+    from itertools import permutations
+
+    from vservo.vision import solve_pnp
+
+    best = None
+    for combo in permutations(range(len(uv)), len(P)):
+        try:
+            res = solve_pnp(P, uv[list(combo)], cam, "ippe")
+        except Exception:
+            continue
+        sols = [s for s in res.solutions if s.cTt[2, 3] > 0]
+        if sols and (best is None or sols[0].reproj_px < best.reproj_px):
+            best = sols[0]
+    return best if best is not None and best.reproj_px < 1.0 else None
+
+
 def main() -> None:
-    args = parser(__doc__).parse_args()
+    p = parser(__doc__)
+    p.add_argument("--peer", action="store_true", help="also time the permutation search (6 blobs only)")
+    args = p.parse_args()
     import numpy as np
 
     from vservo.vision import Camera, localize_points, make_T, rot_z
@@ -82,6 +103,25 @@ def main() -> None:
                     "correct": ok / n,
                 }
             )
+    if args.peer:
+        P = pattern(6)
+        rng = np.random.default_rng(1)
+        times = []
+        for cTt in views(min(n, 10)):
+            uv, _ = cam.project(P @ cTt[:3, :3].T + cTt[:3, 3])
+            uv = (uv + rng.normal(0, 0.1, uv.shape))[rng.permutation(6)]
+            t0 = time.perf_counter()
+            permutation_peer(P, uv, cam)
+            times.append(time.perf_counter() - t0)
+        rows.append(
+            {
+                "case": "6 blobs",
+                "prior": "permutations (before)",
+                "ms": statistics.median(times) * 1e3,
+                "ms_max": max(times) * 1e3,
+                "correct": None,
+            }
+        )
     report(
         "localization from dots alone (vision.localize_points), per frame",
         rows,

@@ -48,7 +48,7 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--rows", help="comma-separated row names (default: all)")
     args = p.parse_args()
-    from vservo.servo.app._scenarios import MATRIX, STARTS  # the matrix table (a data module)
+    from vservo.servo.app import MATRIX, STARTS
 
     rows = [r for r in MATRIX if not args.rows or r[0] in args.rows.split(",")]
     jobs = [(n, sc, sch, f, st, k) for (n, sc, sch, f) in rows for k, st in enumerate(STARTS[sc])]

@@ -45,25 +45,29 @@ def register_points(ref_uv: np.ndarray, det_uv: np.ndarray, gate_px: float, max_
     dr = complex(*(rb - ra))
     if abs(dr) < 1e-9:
         return None
-    best, best_n, best_err = None, 0, np.inf
     refc = ref_uv[:, 0] + 1j * ref_uv[:, 1]
     detc = det_uv[:, 0] + 1j * det_uv[:, 1]
-    for i in range(N):
-        for j in range(N):
-            if i == j:
-                continue
-            z = (detc[j] - detc[i]) / dr  # rotation + scale
-            # symmetric patterns (a square of dots) are ambiguous under rotation: a wheeled
-            # robot's camera does not roll, so only small image rotations are considered
-            if not 0.25 < abs(z) < 4.0 or abs(np.angle(z)) > max_rotation:
-                continue
-            proj = detc[i] + z * (refc - complex(*ra))
-            d = np.abs(proj[:, None] - detc[None, :]).min(axis=1)
-            inl = d < gate_px * max(1.0, abs(z))
-            n, err = int(inl.sum()), float(d[inl].sum())
-            if n > best_n or (n == best_n and err < best_err):
-                best, best_n, best_err = proj, n, err
-    if best is None or best_n < min(K, 3):
+    # every ordered pair (i, j), i != j, of detections as the image of the pair (a0, a1),
+    # in the order (i major, j minor): all hypotheses at once
+    ii, jj = np.nonzero(~np.eye(N, dtype=bool))
+    z = (detc[jj] - detc[ii]) / dr  # rotation + scale
+    # symmetric patterns (a square of dots) are ambiguous under rotation: a wheeled
+    # robot's camera does not roll, so only small image rotations are considered
+    az = np.abs(z)
+    keep = (az > 0.25) & (az < 4.0) & (np.abs(np.angle(z)) <= max_rotation)
+    if not keep.any():
+        return None
+    ii, z, az = ii[keep], z[keep], az[keep]
+    proj = detc[ii][:, None] + z[:, None] * (refc - complex(*ra))[None, :]  # (M, K)
+    d = np.abs(proj[:, :, None] - detc[None, None, :]).min(axis=2)  # (M, K)
+    inl = d < gate_px * np.maximum(1.0, az)[:, None]
+    n = inl.sum(axis=1)
+    err = np.where(inl, d, 0.0).sum(axis=1)
+    # the most inliers, then the least residual, then the first hypothesis
+    order = np.lexsort((np.arange(len(n)), err, -n))
+    b = int(order[0])
+    best, best_n = proj[b], int(n[b])
+    if best_n == 0 or best_n < min(K, 3):
         return None
     pred = np.column_stack([best.real, best.imag])
     # refine with an affine fit on the inliers (captures mild perspective)

@@ -45,6 +45,11 @@ _EXPORTS = {
     "reference_from_scene": "_teach",
     "run_teach": "_teach",
     "servo_config_for": "_teach",
+    "ACCEPT": "_scenarios",
+    "MATRIX": "_scenarios",
+    "STARTS": "_scenarios",
+    "XFAIL": "_scenarios",
+    "read_log": "_runfolder",
     "RecordedWorld": "_world",
     "SimWorld": "_world",
     "World": "_world",
@@ -64,6 +69,8 @@ if TYPE_CHECKING:
     )
     from ._replay import ReplayOptions, run_replay
     from ._results import ReplayResult, TeachResult
+    from ._runfolder import read_log
+    from ._scenarios import ACCEPT, MATRIX, STARTS, XFAIL
     from ._teach import TeachOptions, reference_from_scene, run_teach, servo_config_for
     from ._world import RecordedWorld, SimWorld, World
 
@@ -78,6 +85,11 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "ACCEPT",
+    "MATRIX",
+    "STARTS",
+    "XFAIL",
+    "read_log",
     "HANDOFF_CRITERION",
     "STOP_RULES",
     "FeatureModel",

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from vservo.servo.app._pipeline import FeatureModel, ServoConfig, StepState, servo_step
+from vservo.servo.app import FeatureModel, ServoConfig, StepState, servo_step
 from vservo.servo.kinds import border_weights
 
 pytestmark = pytest.mark.render
@@ -16,7 +16,7 @@ pytestmark = pytest.mark.render
 @pytest.fixture(scope="module")
 def setup():
     from vservo.scenes import load_scene, render
-    from vservo.servo.app._teach import reference_from_scene, servo_config_for
+    from vservo.servo.app import reference_from_scene, servo_config_for
 
     scene = load_scene("default")
     cfg = servo_config_for(scene, "ibvs", "dots", 0.05)
@@ -39,7 +39,7 @@ def test_step_is_pure(setup):
 def test_partial_view_slows_down_and_predicts_the_lost_features():
     """Tags scene, turning right on the spot: tag corners leave the image on the left."""
     from vservo.scenes import load_scene, render
-    from vservo.servo.app._teach import reference_from_scene, servo_config_for
+    from vservo.servo.app import reference_from_scene, servo_config_for
 
     scene = load_scene("tags")
     cfg = servo_config_for(scene, "ibvs", "tags", 0.05)
@@ -109,7 +109,7 @@ def test_config_round_trip():
 def test_reference_dots_without_a_model_are_the_dot_target(setup):
     """No model (replay without --config): blobs of another size (tag cells, the disk) are dropped."""
     from vservo.scenes import render
-    from vservo.servo.app._pipeline import build_reference
+    from vservo.servo.app import build_reference
 
     scene, cfg, _ = setup
     wTc = scene.rig.wTc(scene.goal)

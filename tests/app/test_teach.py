@@ -14,13 +14,27 @@ import cv2
 import numpy as np
 import pytest
 
-from vservo.servo.app._scenarios import LIMITS, MATRIX, STARTS
+from vservo.servo.app import ACCEPT, MATRIX, STARTS, XFAIL, servo_config_for
 
 pytestmark = pytest.mark.render
 
-#: rows checked in CI (all of the matrix but hybrid-keypoints, which converges from 2 of its 3
-#: starts: see the README's table and bench/teach_matrix.py)
-CI_ROWS = [r for r in MATRIX if r[0] != "hybrid-keypoints"]
+
+def _xfail(name, k):
+    why = XFAIL.get((name, k))
+    return [pytest.mark.xfail(strict=True, reason=why)] if why else []
+
+
+#: the pixel threshold of each stop rule, from the run's configuration
+def _rule_threshold_px(rule, cfg):
+    return {"feature_threshold": cfg.stop_px, "settled": cfg.settle_px, "pose_threshold": cfg.stop_px}[rule]
+
+
+#: every (row, start) of the matrix; a start from which a row fails is xfail(strict=True) on it
+CASES = [
+    pytest.param(name, scene, scheme, features, k, id=f"{name}-{k}", marks=_xfail(name, k))
+    for (name, scene, scheme, features) in MATRIX
+    for k in range(3)
+]
 
 
 def _vservo(*args, timeout=600):
@@ -46,18 +60,28 @@ def _run(scene, scheme, features, start, out):
     return run_teach(opt)
 
 
-@pytest.mark.parametrize("k", [0, 1, 2])
-@pytest.mark.parametrize("name, scene, scheme, features", CI_ROWS, ids=[r[0] for r in CI_ROWS])
+@pytest.mark.parametrize("name, scene, scheme, features, k", CASES)
 def test_scenario_converges(tmp_path, name, scene, scheme, features, k):
+    from vservo.scenes import load_scene
+
     start = STARTS[scene][k]
     s = _run(scene, scheme, features, start, tmp_path)
     assert s.converged, s.reason
-    assert s.final_position_error_m <= LIMITS["position_m"]
-    assert s.final_heading_error_deg <= LIMITS["heading_deg"]
-    assert s.final_feature_error_px <= LIMITS["feature_px"]
-    # the handoff happened on the stated criterion
-    m = s.handoff["margin"]
+    limits = ACCEPT[name]
+    assert s.stop_rule in limits["feature_px"], f"ended by {s.stop_rule}; row expects {sorted(limits['feature_px'])}"
+    px = limits["feature_px"][s.stop_rule]
+    # the acceptance limit is strictly tighter than the rule that ended the run (it can fail)
+    assert px < _rule_threshold_px(s.stop_rule, servo_config_for(load_scene(scene), scheme, features, 0.05))
+    assert s.final_feature_error_px <= px
+    assert s.final_position_error_m <= limits["position_m"]
+    assert s.final_heading_error_deg <= limits["heading_deg"]
+    # the handoff happened on the stated criterion, and the summary says what was checked
+    h = s.handoff
+    assert h["ready"] and h["status"] == "ok" and h["past_pregoal"] and (h["lined_up"] or h["at_path_end"])
+    m = h["margin"]
     assert m > 0 if scheme != "pbvs" else (m > 0 or math.isnan(m))  # posture PBVS has no margin
+    if scheme == "pbvs":
+        assert s.stop_rule == "pose_threshold"  # PBVS converges only through its pose test
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +125,7 @@ def test_teach_cli_json_and_run_folder(demo_run):
     ):
         assert key in s["outputs"], key
     # log.csv: a row per step, with the contract's columns
-    from vservo.servo.app._runfolder import read_log  # noqa: PLC2701 (the log reader of run folders)
+    from vservo.servo.app import read_log
 
     log = read_log(out / "log.csv")
     for col in ("step", "t", "phase", "x", "y", "phi", "v", "omega", "feature_error_px", "margin", "n_features"):
@@ -209,7 +233,7 @@ def test_sigint_leaves_a_valid_log_and_summary(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    from vservo.servo.app._runfolder import read_log  # noqa: PLC2701 (the log reader of run folders)
+    from vservo.servo.app import read_log
 
     rows = read_log(log)
     n = len(rows["step"])

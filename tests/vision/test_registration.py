@@ -89,3 +89,53 @@ def test_pose_from_points_ambiguity_rule_uses_the_prior():
         got = pose_from_points(P, uv, CAM, prior_cTt=sol.cTt)
         np.testing.assert_allclose(got.cTt, sol.cTt, atol=1e-12)
     assert pose_from_points(P, uv, CAM).reproj_px == s0.reproj_px  # no prior: the best fit
+
+
+def _register_points_loop(ref_uv, det_uv, gate_px, max_rotation=math.pi / 4):
+    """An independent reference: the pair-by-pair loop (the algorithm as first written)."""
+    K, N = len(ref_uv), len(det_uv)
+    a1 = int(np.argmax(np.linalg.norm(ref_uv - ref_uv[0], axis=1)))
+    dr = complex(*(ref_uv[a1] - ref_uv[0]))
+    refc = ref_uv[:, 0] + 1j * ref_uv[:, 1]
+    detc = det_uv[:, 0] + 1j * det_uv[:, 1]
+    best, best_n, best_err = None, 0, np.inf
+    for i in range(N):
+        for j in range(N):
+            if i == j:
+                continue
+            z = (detc[j] - detc[i]) / dr
+            if not 0.25 < abs(z) < 4.0 or abs(np.angle(z)) > max_rotation:
+                continue
+            proj = detc[i] + z * (refc - complex(*ref_uv[0]))
+            d = np.abs(proj[:, None] - detc[None, :]).min(axis=1)
+            inl = d < gate_px * max(1.0, abs(z))
+            n, err = int(inl.sum()), float(d[inl].sum())
+            if n > best_n or (n == best_n and err < best_err):
+                best, best_n, best_err = proj, n, err
+    if best is None or best_n < min(K, 3):
+        return None
+    pred = np.column_stack([best.real, best.imag])
+    d = np.linalg.norm(pred[:, None, :] - det_uv[None, :, :], axis=2)
+    nn = d.argmin(axis=1)
+    inl = d[np.arange(K), nn] < gate_px * 2
+    if inl.sum() >= 3:
+        A = np.column_stack([ref_uv[inl], np.ones(inl.sum())])
+        M, *_ = np.linalg.lstsq(A, det_uv[nn[inl]], rcond=None)
+        pred = np.column_stack([ref_uv, np.ones(K)]) @ M
+    return pred
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_register_points_matches_the_pairwise_loop(seed):
+    rng = np.random.default_rng(seed)
+    K = int(rng.integers(3, 9))
+    ref = rng.uniform(100, 500, (K, 2))
+    ang = 0.3 * rng.standard_normal()
+    c, s = math.cos(ang), math.sin(ang)
+    det = (rng.uniform(0.6, 1.5) * ref @ np.array([[c, -s], [s, c]]).T + rng.uniform(-50, 50, 2))[rng.permutation(K)]
+    det = np.vstack([det[: K - int(rng.integers(0, 2))], rng.uniform(0, 640, (int(rng.integers(0, 6)), 2))])
+    det = det + rng.normal(0, 0.3, det.shape)
+    a, b = register_points(ref, det, 6.0), _register_points_loop(ref, det, 6.0)
+    assert (a is None) == (b is None)
+    if a is not None:
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
