@@ -35,11 +35,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from vservo.control import CameraMount, DiffDrive
-from vservo.vision import SE3, Camera, Measurement, as_pose, inv_T, line_from_points, make_T, thetau, thetau_to_R
+from vservo.vision import (
+    SE3,
+    Camera,
+    Measurement,
+    as_pose,
+    inv_T,
+    line_from_points,
+    make_T,
+    pose_from_points,
+    thetau,
+    thetau_to_R,
+)
 
 from ._errors import ServoError, SingularInteraction
 from ._features import FeatureSet, Hybrid25DFeature, MomentFeature, PoseFeature
@@ -369,6 +379,7 @@ class _Measurer:
         self.goal_wTc = None
         self.goal_cTt: np.ndarray | None = None
         self.goal_moments: tuple[float, float] = (1.0, 1.0)
+        self._last_cTw: np.ndarray | None = None
 
     def pixels(self, wTc, noisy: bool):
         P_c = (self.cfg.points_w - wTc[:3, 3]) @ wTc[:3, :3]
@@ -381,16 +392,24 @@ class _Measurer:
         """Target (= world) pose in the camera: exact, or PnP on the measured pixels."""
         if self.exact_pose:
             return inv_T(wTc)
-        ok, rvec, tvec = cv2.solvePnP(
-            self.cfg.points_w,
-            uv.reshape(-1, 1, 2),
-            self.assumed.K,
-            None,
-            flags=cv2.SOLVEPNP_IPPE if self.coplanar else cv2.SOLVEPNP_ITERATIVE,
-        )
-        if not ok:
-            raise ServoError("pose estimation (solvePnP) failed")
-        return make_T(cv2.Rodrigues(rvec)[0], tvec.reshape(3))
+        # THE pose from points (vision.pose_from_points), in the target's own plane frame (z = 0
+        # when coplanar); the previous pose, when there is one, resolves the planar ambiguity
+        P = self.cfg.points_w
+        c = P.mean(axis=0)
+        _, _, Vt = np.linalg.svd(P - c)
+        wTf = np.eye(4)
+        wTf[:3, :3] = Vt.T if np.linalg.det(Vt.T) > 0 else Vt.T @ np.diag([1, 1, -1])
+        wTf[:3, 3] = c
+        P_f = (P - c) @ wTf[:3, :3]
+        if self.coplanar:
+            P_f[:, 2] = 0.0
+        prior = None if self._last_cTw is None else self._last_cTw @ wTf
+        sol = pose_from_points(P_f, uv, self.assumed, prior)
+        if sol is None:
+            raise ServoError("pose estimation (vision.pose_from_points) failed")
+        cTw = sol.cTt @ inv_T(wTf)
+        self._last_cTw = cTw
+        return cTw
 
     def features(self, wTc, noisy=True, goal=None) -> FeatureSet:
         cfg = self.cfg
@@ -455,6 +474,7 @@ def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:
     _, uv, _ = meas.pixels(goal_wTc, noisy=False)
     if cfg.features in ("pbvs", "hybrid"):
         meas.goal_cTt = meas.pose_cTt(goal_wTc, uv)
+        meas._last_cTw = None  # the goal's pose is no prior for the start's
     if cfg.features == "moments":
         xy = meas.assumed.pixel_to_normalized(uv)
         a_star = MomentFeature.from_polygon(xy, (0.0, 0.0, 1.0), ("a",)).value()[0]
