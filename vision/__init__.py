@@ -26,7 +26,16 @@ from ._geometry import (
 from ._image import as_gray, check_image
 from ._keypoints import KeypointMatcher, KeypointMatches, detect_keypoints
 from ._klt import KLTTracker, TrackState
-from ._lines import LineMatch, LineSet, detect_lines, line_from_points, match_lines, nearest_representative
+from ._lines import (
+    LineMatch,
+    LineSet,
+    detect_lines,
+    line_error_px,
+    line_from_points,
+    line_px_scales,
+    match_lines,
+    nearest_representative,
+)
 from ._measurement import (
     Measurement,
     associate_nearest,
@@ -95,6 +104,8 @@ __all__ = [
     "match_lines",
     "line_from_points",
     "nearest_representative",
+    "line_error_px",
+    "line_px_scales",
     "Region",
     "segment_regions",
     "match_regions",

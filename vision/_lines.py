@@ -8,8 +8,13 @@ reference line, the representative whose θ is nearest the reference θ (so that
 small and ρ keeps its sign continuity).
 
 Pipeline: LSD segments (``cv2.createLineSegmentDetector``) -> polarity of each segment ->
-greedy merge of collinear segments with the same polarity -> sub-pixel refit of the merged line
-from mid-level crossings of intensity profiles across the edge (as for tag sides) -> (ρ, θ).
+greedy merge of collinear segments with the same polarity, each joined segment within
+``merge_gap_px`` of the support grown so far -> sub-pixel refit of the merged line from
+mid-level crossings of intensity profiles across the edge (as for tag sides) -> (ρ, θ).
+
+The error of a line feature is measured in its own terms, (Δρ, Δθ), never on the detected
+segments (whose extent changes with occlusion and contrast): :func:`line_error_px` states
+its pixel equivalent.
 """
 
 from __future__ import annotations
@@ -22,7 +27,22 @@ from scipy.optimize import linear_sum_assignment
 
 from ._image import as_gray, edge_offsets
 
-__all__ = ["LineSet", "detect_lines", "match_lines", "LineMatch", "line_from_points", "nearest_representative"]
+__all__ = [
+    "LineSet",
+    "detect_lines",
+    "match_lines",
+    "LineMatch",
+    "line_from_points",
+    "nearest_representative",
+    "line_error_px",
+    "line_px_scales",
+]
+
+#: largest gap [px] along a line between the support merged so far and a segment that joins it.
+#: LSD breaks one straight edge at noise, texture and small occluders into pieces a few px to
+#: ~20 px apart; on real footage, collinear but distinct edges (a roof edge and a wall edge
+#: 250 px away across background) were merged without a limit.
+MERGE_GAP_PX = 24.0
 
 
 @dataclass(frozen=True)
@@ -98,6 +118,7 @@ def detect_lines(
     min_length_px: float = 30.0,
     merge_angle_deg: float = 2.0,
     merge_dist_px: float = 2.0,
+    merge_gap_px: float = MERGE_GAP_PX,
     refine: bool = True,
     max_lines: int = 64,
     min_contrast: float = 20.0,
@@ -115,6 +136,9 @@ def detect_lines(
     merge_angle_deg, merge_dist_px : float
         Segments join a line if their direction is within ``merge_angle_deg`` and both
         endpoints within ``merge_dist_px`` of it (and their polarity agrees).
+    merge_gap_px : float
+        ... and if the gap along the line between the segment and the support merged so far
+        (grown from the longest segment outwards) is at most this [px] (:data:`MERGE_GAP_PX`).
     refine : bool
         Refit each line from sub-pixel edge crossings (recommended; LSD alone is ~0.3 px).
     max_lines : int
@@ -170,6 +194,7 @@ def detect_lines(
             db = np.abs((b - c_i) @ n_i)
             members = (~used) & (dot >= cos_tol) & (da <= merge_dist_px) & (db <= merge_dist_px)
             members[i] = True
+            members = _chain_members(members, a, b, i, c_i, n_i, merge_gap_px)
             # length-weighted TLS of the member segments (scatter of uniform segments)
             L = length[members]
             m = mid[members]
@@ -212,6 +237,63 @@ def detect_lines(
     xy1s = np.where(swap[:, None], xy0, xy1)
     rho, theta = line_from_points(xy0s, xy1s)
     return LineSet(rho, theta, ends, np.array(out_len))
+
+
+def _chain_members(members, a, b, seed: int, c, n, gap_px: float) -> np.ndarray:
+    """Keep the candidate segments connected to segment ``seed`` along the line (c, n).
+
+    Candidates are projected on the line direction as intervals; starting from the seed's
+    interval, the support grows by every interval within ``gap_px`` of it, until none is.
+    Returns the new member mask (N,) bool.
+    """
+    idx = np.flatnonzero(members)
+    if len(idx) <= 1:
+        return members
+    t_dir = np.array([-n[1], n[0]])
+    ta, tb = (a[idx] - c) @ t_dir, (b[idx] - c) @ t_dir
+    lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
+    k0 = int(np.flatnonzero(idx == seed)[0])
+    keep = np.zeros(len(idx), bool)
+    keep[k0] = True
+    s_lo, s_hi = lo[k0], hi[k0]
+    while True:  # grow the support until no candidate is within the gap of it
+        near = ~keep & (lo <= s_hi + gap_px) & (hi >= s_lo - gap_px)
+        if not near.any():
+            break
+        keep |= near
+        s_lo, s_hi = min(s_lo, lo[near].min()), max(s_hi, hi[near].max())
+    out = np.zeros_like(members)
+    out[idx[keep]] = True
+    return out
+
+
+def line_px_scales(camera) -> tuple[float, float]:
+    r"""Pixel equivalents of the line errors: ``(px_per_rho, px_per_rad)``.
+
+    A line (ρ, θ) in normalized coordinates is compared to its reference on a chord as long
+    as the image diagonal D [px], centred on the foot of the perpendicular from the principal
+    point. An offset Δρ moves every point of the chord by :math:`f\,Δρ` px (f the mean focal
+    length); a rotation Δθ about the chord's middle moves a point at s px from it by s Δθ, whose
+    RMS over the chord is :math:`D Δθ / \sqrt{12}`. So ``px_per_rho = f`` and
+    ``px_per_rad = D / sqrt(12)``.
+    """
+    f = 0.5 * (float(camera.fx) + float(camera.fy))
+    return f, float(np.hypot(camera.width, camera.height)) / np.sqrt(12.0)
+
+
+def line_error_px(rho, theta, rho_ref, theta_ref, px_per_rho: float, px_per_rad: float) -> np.ndarray:
+    r"""Pixel equivalent of the error of lines (ρ, θ) against (ρ*, θ*), (K,) [px].
+
+    .. math:: e = \sqrt{(f\,Δρ)^2 + (D\,Δθ)^2 / 12}
+
+    the RMS distance, on a chord as long as the image diagonal D, between the line and its
+    reference (:func:`line_px_scales`); Δθ is wrapped to [-π, π). The two representatives of
+    a line are not mixed: (ρ, θ) must be the representative nearest θ* (as
+    :func:`match_lines` returns it).
+    """
+    d_rho = np.asarray(rho, float) - np.asarray(rho_ref, float)
+    d_th = _wrap(np.asarray(theta, float) - np.asarray(theta_ref, float))
+    return np.hypot(px_per_rho * d_rho, px_per_rad * d_th)
 
 
 def _fit_lines_grouped(E, g, n_lines, w=None):

@@ -8,8 +8,9 @@ row, with ``valid = False`` and NaN values: features are never dropped or reorde
 Values per kind (normalized coordinates):
 
 - ``"points"``: (x, y), ``uv_px`` the point;
-- ``"lines"``: (ρ, θ) with θ wrapped near the reference's θ, ``uv_px`` the middle of the
-  detected support;
+- ``"lines"``: (ρ, θ) with θ wrapped near the reference's θ, ``uv_px`` the foot of the
+  perpendicular from the principal point (a point of the line itself: the detected segments,
+  ``extra["endpoints_px"]``, are for display only);
 - ``"regions"``: (a, x_g, y_g, α), ``uv_px`` the centroid.
 
 Correspondence (``association``): ``"id"`` (tags), ``"nearest"`` (dots, regions: optimal
@@ -27,7 +28,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ._dots import detect_dots
 from ._keypoints import KeypointMatcher
-from ._lines import detect_lines, match_lines
+from ._lines import detect_lines, line_error_px, line_px_scales, match_lines
 from ._regions import match_regions, segment_regions
 from ._tags import detect_tags
 
@@ -137,10 +138,17 @@ class Measurement:
         return self.valid & other.valid
 
     def error_px(self, reference: Measurement) -> float:
-        """RMS pixel distance to ``reference`` over rows valid in both (NaN if none)."""
+        """RMS pixel error to ``reference`` over rows valid in both (NaN if none).
+
+        Points and regions: the distance of ``uv_px``. Lines: the pixel equivalent of
+        (Δρ, Δθ) (:func:`line_error_px`, scales in ``extra["px_per_rho"]`` and
+        ``extra["px_per_rad"]`` of either measurement), never the detected segments.
+        """
         ok = self.both_valid(reference)
         if not ok.any():
             return float("nan")
+        if self.kind == "lines":
+            return _lines_error_px(self, reference, ok)
         d = self.uv_px[ok] - reference.uv_px[ok]
         return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 
@@ -189,6 +197,8 @@ class Measurement:
             uv_px = np.where(ok[:, None], uv_px, np.nan)
             if camera is None:
                 uv_px = np.zeros((len(rho), 2))
+        if camera is not None and "px_per_rho" not in extra:
+            extra["px_per_rho"], extra["px_per_rad"] = line_px_scales(camera)
         return cls(
             "lines",
             tuple(ids),
@@ -379,22 +389,27 @@ def measure_lines(
     Without ``reference`` every detected line is returned, ids ``"line<k>"`` (longest first),
     with ``extra["oriented"] = True``. With it, θ is wrapped near each reference θ; edge
     polarity must agree when ``oriented`` (default: the reference's ``extra["oriented"]``).
-    ``extra["lines"]`` is the :class:`LineSet`, ``extra["endpoints_px"]`` (K, 2, 2).
+    ``extra["lines"]`` is the :class:`LineSet`, ``extra["endpoints_px"]`` (K, 2, 2) the
+    detected supports (display only), ``extra["px_per_rho"]``, ``extra["px_per_rad"]`` the
+    scales of the error's pixel equivalent (:func:`line_px_scales`); ``uv_px`` is the foot of
+    the perpendicular from the principal point.
     """
     lines = detect_lines(image, camera, **detect_kwargs)
-    mid = lines.endpoints_px.mean(axis=1) if len(lines) else np.zeros((0, 2))
+    px_per_rho, px_per_rad = line_px_scales(camera)
+    scales = {"px_per_rho": px_per_rho, "px_per_rad": px_per_rad}
     if reference is None:
+        foot = _line_foot_px(camera, lines.rho, lines.theta)
         n = len(lines)
         return Measurement(
             "lines",
             tuple(f"line{k}" for k in range(n)),
             np.column_stack([lines.rho, lines.theta]),
-            mid,
+            foot,
             np.ones(n, bool),
             np.arange(n),
             t,
             "reference",
-            {"lines": lines, "endpoints_px": lines.endpoints_px, "oriented": True},
+            {"lines": lines, "endpoints_px": lines.endpoints_px, "oriented": True, **scales},
         )
     _check_ref(reference, "lines")
     if oriented is None:
@@ -412,7 +427,8 @@ def measure_lines(
     vals[okr, 0], vals[okr, 1] = m.rho, m.theta
     ok = idx >= 0
     uv = np.full((K, 2), np.nan)
-    uv[ok] = mid[idx[ok]]
+    if ok.any():
+        uv[ok] = _line_foot_px(camera, vals[ok, 0], vals[ok, 1])
     ends = np.full((K, 2, 2), np.nan)
     ends[ok] = lines.endpoints_px[idx[ok]]
     return Measurement(
@@ -424,8 +440,32 @@ def measure_lines(
         idx,
         t,
         "assignment",
-        {"lines": lines, "endpoints_px": ends, "oriented": oriented},
+        {"lines": lines, "endpoints_px": ends, "oriented": oriented, **scales},
     )
+
+
+def _line_foot_px(camera, rho, theta) -> np.ndarray:
+    """Foot of the perpendicular from the principal point on each line (ρ, θ), (N, 2) [px]."""
+    rho, theta = np.asarray(rho, float), np.asarray(theta, float)
+    if len(rho) == 0:
+        return np.zeros((0, 2))
+    return camera.normalized_to_pixel(np.column_stack([rho * np.cos(theta), rho * np.sin(theta)]))
+
+
+def _lines_error_px(meas: Measurement, reference: Measurement, ok) -> float:
+    """RMS over rows ``ok`` of :func:`line_error_px` (the scales of either measurement)."""
+    sc = meas.extra if "px_per_rho" in meas.extra else reference.extra
+    if "px_per_rho" not in sc:
+        raise ValueError("lines: expected 'px_per_rho' and 'px_per_rad' in extra (from measure_lines)")
+    e = line_error_px(
+        meas.values[ok, 0],
+        meas.values[ok, 1],
+        reference.values[ok, 0],
+        reference.values[ok, 1],
+        float(sc["px_per_rho"]),
+        float(sc["px_per_rad"]),
+    )
+    return float(np.sqrt(np.mean(e * e)))
 
 
 def measure_regions(

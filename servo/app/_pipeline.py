@@ -590,7 +590,7 @@ def build_reference(
     elif kind == "regions":
         meas = measure_regions(image, camera)
     else:
-        matcher = KeypointMatcher(image, n_features=600)
+        matcher = KeypointMatcher(image)
         meas = keypoint_reference(camera, matcher)
     need = max(min_features or cfg.min_features, 1)
     if kind == "keypoints":
