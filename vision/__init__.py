@@ -3,6 +3,15 @@
 Imports nothing else of vservo: usable alone.
 """
 
+from ._calibrate import (
+    CHARUCO_DICTS,
+    BoardSpec,
+    CalibrationFailed,
+    CalibrationResult,
+    calibrate_views,
+    detect_board,
+    parse_board,
+)
 from ._camera import CalibrationError, Camera, load_camera, save_camera
 from ._dots import DotSet, circle_centre, detect_dots, ellipse_conic
 from ._geometry import (
@@ -76,6 +85,13 @@ __all__ = [
     "rot_y",
     "rot_z",
     "save_camera",
+    "BoardSpec",
+    "CalibrationFailed",
+    "CalibrationResult",
+    "CHARUCO_DICTS",
+    "calibrate_views",
+    "detect_board",
+    "parse_board",
     "skew",
     "thetau",
     "thetau_to_R",
