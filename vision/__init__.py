@@ -33,7 +33,7 @@ from ._geometry import (
     wrap_angle,
 )
 from ._image import as_gray, check_image
-from ._keypoints import KeypointMatcher, KeypointMatches, detect_keypoints
+from ._keypoints import KEYPOINT_BUDGET, KEYPOINT_METHODS, KeypointMatcher, KeypointMatches, detect_keypoints
 from ._klt import KLTTracker, TrackState
 from ._lines import (
     LineMatch,
@@ -67,7 +67,7 @@ from ._pose import (
     tag_object_points,
 )
 from ._regions import Region, match_regions, normalized_area_features, segment_regions
-from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids
+from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids, tag_families_in
 
 __all__ = [
     "SE3",
@@ -109,9 +109,12 @@ __all__ = [
     "detect_tags",
     "refine_quad_edges",
     "tag_corner_ids",
+    "tag_families_in",
     "KeypointMatcher",
     "KeypointMatches",
     "detect_keypoints",
+    "KEYPOINT_BUDGET",
+    "KEYPOINT_METHODS",
     "KLTTracker",
     "TrackState",
     "LineSet",

@@ -32,7 +32,8 @@ GATE_MIN_INLIERS = 15
 GATE_MIN_RATIO = 0.15
 #: largest RMS transfer residual of the inliers, as a fraction of the RANSAC threshold: random
 #: inliers spread uniformly inside the threshold disc (RMS ~0.71 of it), true ones concentrate
-GATE_MAX_RESIDUAL = 0.6
+#: (MAGSAC++ inliers of true matches: RMS 0.5-1.0 px at a 2 px threshold on the real pairs)
+GATE_MAX_RESIDUAL = 0.75
 #: a homography must keep orientation and scale the image by at most this factor (either way)
 GATE_MAX_SCALE = 6.0
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from ._image import as_gray, edge_offsets, fit_line_tls
 
-__all__ = ["TagSet", "detect_tags", "refine_quad_edges", "TAG_FAMILIES", "tag_corner_ids"]
+__all__ = ["TagSet", "detect_tags", "refine_quad_edges", "TAG_FAMILIES", "tag_corner_ids", "tag_families_in"]
 
 TAG_FAMILIES = {
     "apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11,
@@ -126,6 +126,25 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
     ids, cs = ids[order], cs[order]
     _, first = np.unique(ids, return_index=True)
     return TagSet(ids[first], cs[first])
+
+
+def tag_families_in(image, skip: str | None = None) -> dict[str, int]:
+    """Which tag families the image contains: ``{family: number of tags}`` (families with none left out).
+
+    Every family of :data:`TAG_FAMILIES` but ``skip`` is tried (OpenCV's detector, no
+    refinement), most tags first. Used to tell a user who asked for one family what the image
+    holds instead (a small dictionary such as 16h5 can also decode a few markers of a larger
+    one: the counts say which dominates).
+    """
+    gray = as_gray(image)
+    found = {}
+    for fam in TAG_FAMILIES:
+        if fam == skip:
+            continue
+        _, ids, _ = _detector(fam, "none", 5).detectMarkers(gray)
+        if ids is not None and len(ids):
+            found[fam] = len(np.unique(np.asarray(ids).ravel()))
+    return dict(sorted(found.items(), key=lambda kv: -kv[1]))
 
 
 _BITS = {

@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-__all__ = ["annotate"]
+__all__ = ["annotate", "label"]
 
 GREEN, RED, YELLOW, CYAN, WHITE, MAGENTA = (
     (60, 200, 60),
@@ -37,7 +37,7 @@ def annotate(
 
     Desired positions: magenta rings; current: green crosses (yellow when near the border weight);
     predicted positions of lost features: red rings; error vectors current -> desired: cyan.
-    Text lines top-left. Lines features are drawn as infinite lines (desired dashed-magenta,
+    Text lines top-left, each on a darkened box (:func:`label`). Lines features are drawn as infinite lines (desired dashed-magenta,
     current green).
     """
     out = np.ascontiguousarray(bgr.copy())
@@ -77,13 +77,43 @@ def annotate(
             _ = cam
     y = 18
     for text in lines or []:
-        cv2.putText(out, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(out, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, WHITE, 1, cv2.LINE_AA)
-        y += 18
+        box = label(out, text, (8, y), 0.5, WHITE)
+        (_, th), _ = cv2.getTextSize(text, FONT, 0.5, 1)
+        y = box[3] + th + BOX_PAD_PX + 1  # the next box starts below this one
     if status and status != "ok":
         color = YELLOW if status == "partial" else RED
-        cv2.putText(out, status.upper(), (w - 110, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, color, 2, cv2.LINE_AA)
+        label(out, status.upper(), (w - 110, 22), 0.6, color, 2)
     return out
+
+
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+#: the text's box keeps this fraction of the image under it: dark enough for white text on
+#: any frame, light enough to see what is behind
+BOX_KEEP = 0.35
+BOX_PAD_PX = 3
+
+
+def label(img: np.ndarray, text: str, org, scale: float, color, thickness: int = 1) -> tuple[int, int, int, int]:
+    """Draw ``text`` at ``org`` (baseline left, px) once, on a darkened box, in place.
+
+    No outline: OpenCV 5's text grows wider with the thickness (OpenCV 4's does not), so the
+    classic thick dark outline drawn under thin text overprints it there. The box is sized by
+    ``cv2.getTextSize`` at the same thickness, so it fits under either version.
+
+    Returns
+    -------
+    (x0, y0, x1, y1) : the box drawn, clipped to the image [px].
+    """
+    (tw, th), base = cv2.getTextSize(text, FONT, scale, thickness)
+    x, y = int(org[0]), int(org[1])
+    h, w = img.shape[:2]
+    x0, y0 = max(0, x - BOX_PAD_PX), max(0, y - th - BOX_PAD_PX)
+    x1, y1 = min(w, x + tw + BOX_PAD_PX), min(h, y + base + BOX_PAD_PX)
+    if x1 > x0 and y1 > y0:
+        roi = img[y0:y1, x0:x1]
+        roi[:] = (roi.astype(np.float32) * BOX_KEEP).astype(img.dtype)
+    cv2.putText(img, text, (x, y), FONT, scale, color, thickness, cv2.LINE_AA)
+    return x0, y0, x1, y1
 
 
 def fmt_cmd(v: float, omega: float) -> str:

@@ -23,6 +23,9 @@ def add_arguments(p) -> None:
     p.add_argument("--reference", metavar="REF", help="reference image: match the features to it")
     p.add_argument("--family", default="apriltag_36h11", help="tag family (default: apriltag_36h11)")
     p.add_argument(
+        "--detector", choices=("orb", "sift"), default="orb", help="keypoints: detector/descriptor (default: orb)"
+    )
+    p.add_argument(
         "--polarity",
         choices=("dark", "light"),
         default="dark",
@@ -34,18 +37,15 @@ def add_arguments(p) -> None:
 
 
 def _read_image(path: str, name: str) -> np.ndarray:
+    """RGB image through the reader every command uses (EXIF orientation applied)."""
+    from ._replay import _read_image_file
+
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{name} {path}: file not found")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if img is None or img.size == 0:
-        raise UserError(f"{name} {path}: not a readable image")
-    if img.dtype != np.uint8:
-        raise UserError(f"{name} {path}: expected an 8-bit image, got {img.dtype}")
-    if img.ndim == 3 and img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    elif img.ndim == 3 and img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
+    img, err = _read_image_file(p)
+    if img is None:
+        raise UserError(f"{name} {path}: not a readable image ({err})")
     return img
 
 
@@ -94,18 +94,22 @@ def run(args) -> int:
         )
         camera = camera.scaled(img.shape[1], img.shape[0])
     ref_img = _read_image(args.reference, "--reference") if args.reference else None
-    if ref_img is not None and ref_img.shape[:2] != img.shape[:2]:
+    kind = args.kind
+    if ref_img is not None and ref_img.shape[:2] != img.shape[:2] and kind != "keypoints":
         raise UserError(
             f"--reference {args.reference}: size {ref_img.shape[1]}x{ref_img.shape[0]} differs from IMG's "
-            f"{img.shape[1]}x{img.shape[0]}"
+            f"{img.shape[1]}x{img.shape[0]}; only --kind keypoints matches a reference of another size "
+            f"(--kind {kind} compares positions in one image frame)"
         )
-    kind = args.kind
     matcher = None
     ref_meas = None
     if kind == "keypoints":
-        matcher = V.KeypointMatcher(ref_img if ref_img is not None else img)
+        matcher = V.KeypointMatcher(ref_img if ref_img is not None else img, method=args.detector)
         if ref_img is not None:
-            ref_meas = V.keypoint_reference(camera, matcher)
+            ref_cam = (
+                camera if ref_img.shape[:2] == img.shape[:2] else camera.scaled(ref_img.shape[1], ref_img.shape[0])
+            )
+            ref_meas = V.keypoint_reference(ref_cam, matcher)
             meas = V.measure_keypoints(img, camera, matcher)
         else:
             meas = V.keypoint_reference(camera, matcher)
@@ -156,6 +160,17 @@ def run(args) -> int:
         ]
     out["n_features"] = len(meas)
     out["n_valid"] = meas.n_valid
+    if kind == "tags":
+        tags = meas.extra["tags"]
+        out["tags"] = [{"id": int(i), "corners_px": c} for i, c in zip(tags.ids, tags.corners_px)]
+        out["n_tags"] = len(tags)
+        if len(tags) == 0:
+            out["families_found"] = V.tag_families_in(img, skip=args.family)
+    if kind == "keypoints":
+        kp = {"detector": args.detector, "budget": V.KEYPOINT_BUDGET, "n_reference": len(matcher)}
+        if ref_img is not None:
+            kp.update(meas.extra["matches"].summary())
+        out["keypoints"] = kp
     if ref_meas is not None:
         both = meas.valid & ref_meas.valid
         m = []
@@ -176,16 +191,12 @@ def run(args) -> int:
     if args.annotate:
         _annotate(img, meas, ref_meas, args.annotate)
         out["annotated"] = args.annotate
+    _warn(args, kind, out)
     if args.json:
         emit_json(out)
     else:
-        log.info(
-            "%s: %d %s found (%s)",
-            args.image,
-            meas.n_valid,
-            kind,
-            "matched to the reference" if ref_meas else "no reference",
-        )
+        what = f"{out['n_tags']} tags ({meas.n_valid} corners)" if kind == "tags" else f"{meas.n_valid} {kind}"
+        log.info("%s: %s found (%s)", args.image, what, "matched to the reference" if ref_meas else "no reference")
         for p in out["points"]:
             log.info("  %-12s u=%8.2f v=%8.2f", p["id"], *p["uv_px"])
         for ln in out["lines"]:
@@ -197,6 +208,37 @@ def run(args) -> int:
     return 0
 
 
+def _warn(args, kind, out) -> None:
+    """Say on stderr what the JSON alone would leave a user to guess."""
+    if kind == "tags" and out["n_tags"] == 0:
+        fams = out["families_found"]
+        if fams:
+            listed = ", ".join(f"{f} ({n} tag{'s' if n > 1 else ''})" for f, n in fams.items())
+            log.warning(
+                "%s: no %s tag found; the image contains %s: try --family %s",
+                args.image,
+                args.family,
+                listed,
+                next(iter(fams)),
+            )
+        else:
+            log.warning("%s: no %s tag found, nor a tag of any other family", args.image, args.family)
+    if kind == "keypoints" and "accepted" in out["keypoints"] and not out["keypoints"]["accepted"]:
+        kp = out["keypoints"]
+        log.warning(
+            "%s: keypoint matches refused (%s): %d candidates, %d inliers; the views may not overlap",
+            args.image,
+            kp["reason"],
+            kp["candidates"],
+            kp["inliers"],
+        )
+
+
+def _annotation_scale(shape) -> float:
+    """Marker and text size factor: 1 at 640x480, growing with the image diagonal."""
+    return max(1.0, float(np.hypot(shape[0], shape[1])) / 800.0)
+
+
 def _annotate(img, meas, ref_meas, path) -> None:
     if img.ndim == 2:
         vis = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
@@ -205,6 +247,8 @@ def _annotate(img, meas, ref_meas, path) -> None:
     else:
         vis = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     green, red, blue = (0, 200, 0), (0, 0, 255), (255, 128, 0)
+    k_s = _annotation_scale(vis.shape)
+    thin, mark = max(1, round(k_s)), round(8 * k_s)
 
     def P(uv):
         return int(round(uv[0] * 16)), int(round(uv[1] * 16))
@@ -212,24 +256,24 @@ def _annotate(img, meas, ref_meas, path) -> None:
     for k in np.nonzero(meas.valid)[0]:
         uv = meas.uv_px[k]
         if ref_meas is not None and ref_meas.valid[k] and meas.kind == "points":
-            cv2.line(vis, P(ref_meas.uv_px[k]), P(uv), blue, 1, cv2.LINE_AA, 4)
+            cv2.line(vis, P(ref_meas.uv_px[k]), P(uv), blue, thin, cv2.LINE_AA, 4)
         if meas.kind == "lines":
             e = meas.extra["endpoints_px"][k]
-            cv2.line(vis, P(e[0]), P(e[1]), red, 2, cv2.LINE_AA, 4)
+            cv2.line(vis, P(e[0]), P(e[1]), red, 2 * thin, cv2.LINE_AA, 4)
         elif meas.kind == "regions":
             r = meas.extra["regions"][k]
             if r is not None and len(r.contour_px):
-                cv2.polylines(vis, [r.contour_px.astype(np.int32).reshape(-1, 1, 2)], True, red, 1, cv2.LINE_AA)
-        cv2.drawMarker(vis, (int(round(uv[0])), int(round(uv[1]))), green, cv2.MARKER_CROSS, 8, 1, cv2.LINE_AA)
+                cv2.polylines(vis, [r.contour_px.astype(np.int32).reshape(-1, 1, 2)], True, red, thin, cv2.LINE_AA)
+        cv2.drawMarker(vis, (int(round(uv[0])), int(round(uv[1]))), green, cv2.MARKER_CROSS, mark, thin, cv2.LINE_AA)
         if len(meas) <= 64:
             cv2.putText(
                 vis,
                 meas.ids[k],
-                (int(uv[0]) + 4, int(uv[1]) - 4),
+                (int(uv[0]) + round(4 * k_s), int(uv[1]) - round(4 * k_s)),
                 cv2.FONT_HERSHEY_SIMPLEX,
-                0.35,
+                0.35 * k_s,
                 green,
-                1,
+                thin,
                 cv2.LINE_AA,
             )
     Path(path).parent.mkdir(parents=True, exist_ok=True)
