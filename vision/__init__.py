@@ -33,9 +33,18 @@ from ._geometry import (
     wrap_angle,
 )
 from ._image import as_gray, check_image
-from ._keypoints import KEYPOINT_BUDGET, KEYPOINT_METHODS, KeypointMatcher, KeypointMatches, detect_keypoints
+from ._keypoints import (
+    GATE_MIN_INLIERS,
+    GATE_MIN_RATIO,
+    KEYPOINT_BUDGET,
+    KEYPOINT_METHODS,
+    KeypointMatcher,
+    KeypointMatches,
+    detect_keypoints,
+)
 from ._klt import KLTTracker, TrackState
 from ._lines import (
+    MERGE_GAP_PX,
     LineMatch,
     LineSet,
     detect_lines,
@@ -114,6 +123,8 @@ __all__ = [
     "KeypointMatches",
     "detect_keypoints",
     "KEYPOINT_BUDGET",
+    "GATE_MIN_INLIERS",
+    "GATE_MIN_RATIO",
     "KEYPOINT_METHODS",
     "KLTTracker",
     "TrackState",
@@ -124,6 +135,7 @@ __all__ = [
     "line_from_points",
     "nearest_representative",
     "line_error_px",
+    "MERGE_GAP_PX",
     "line_px_scales",
     "Region",
     "segment_regions",

@@ -16,7 +16,16 @@ import numpy as np
 
 from ._image import as_gray
 
-__all__ = ["KeypointMatcher", "KeypointMatches", "detect_keypoints", "KEYPOINT_BUDGET", "KEYPOINT_METHODS"]
+__all__ = [
+    "KeypointMatcher",
+    "KeypointMatches",
+    "detect_keypoints",
+    "gate_reason",
+    "KEYPOINT_BUDGET",
+    "KEYPOINT_METHODS",
+    "GATE_MIN_INLIERS",
+    "GATE_MIN_RATIO",
+]
 
 #: keypoints per image, for every command (features, teach, replay): ORB's matches on real
 #: pairs stop improving past ~1000 (more keypoints add weaker corners), and time grows with it.

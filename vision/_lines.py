@@ -37,6 +37,7 @@ __all__ = [
     "nearest_representative",
     "line_error_px",
     "line_px_scales",
+    "MERGE_GAP_PX",
 ]
 
 #: largest gap [px] along a line between the support merged so far and a segment that joins it.
@@ -289,7 +290,7 @@ def line_error_px(rho, theta, rho_ref, theta_ref, px_per_rho: float, px_per_rad:
     :func:`match_lines` returns it).
     """
     d_rho = np.asarray(rho, float) - np.asarray(rho_ref, float)
-    d_th = _wrap(np.asarray(theta, float) - np.asarray(theta_ref, float))
+    d_th = wrap_angle(np.asarray(theta, float) - np.asarray(theta_ref, float))
     return np.hypot(px_per_rho * d_rho, px_per_rad * d_th)
 
 

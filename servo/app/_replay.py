@@ -10,7 +10,9 @@ threaded from frame to frame, so that replaying a teach run's saved frames with 
 Per-frame status (``log.csv``):
 
 - ``ok`` / ``partial``: the step's status (all / some reference features matched);
-- ``lost``: too few features (the pipeline's ``lost`` and ``stop``; ``step_status`` keeps which);
+- ``lost``: too few features (the pipeline's ``lost`` and ``stop``; ``step_status`` keeps which;
+  the summary counts them apart: ``frames_lost`` held waiting to re-acquire, ``frames_stopped``
+  after the hold ran out);
 - ``unreadable``: the frame could not be decoded or has the wrong size; logged with the reason
   in ``detail``, the servo state is not advanced.
 
@@ -736,12 +738,13 @@ def run_replay(opt: ReplayOptions) -> dict:
     run = RunFolder(opt.out)
     logf = CsvLog(run.file("log.csv", "log"), LOG_COLUMNS)
     video = VideoOut(run.file("video.mp4", "video"), src.fps or 1.0 / cfg.dt) if opt.video else None
-    counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0}
+    counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0, "stopped": 0}
     summary = {
         "frames": 0,
         "frames_ok": 0,
         "frames_partial": 0,
         "frames_lost": 0,
+        "frames_stopped": 0,
         "frames_unreadable": 0,
         "fps": math.nan,
         "seed": int(s.doc.get("run", {}).get("seed", 0)) if s.doc else 0,
@@ -777,6 +780,8 @@ def run_replay(opt: ReplayOptions) -> dict:
             if video is not None:
                 video.write(_annotated(fr, status, res, detail, reference, cfg, camera))
             counts[status] += 1
+            if res is not None and res.status == "stop":
+                counts["stopped"] += 1  # logged "lost" (the contract's statuses); counted apart
             n += 1
             if status == "unreadable" and len(first_unreadable) < 20:
                 first_unreadable.append({"frame": fr.index, "source": fr.source, "detail": detail})
@@ -806,7 +811,8 @@ def run_replay(opt: ReplayOptions) -> dict:
                 "frames": n,
                 "frames_ok": counts["ok"],
                 "frames_partial": counts["partial"],
-                "frames_lost": counts["lost"],
+                "frames_lost": counts["lost"] - counts["stopped"],
+                "frames_stopped": counts["stopped"],
                 "frames_unreadable": counts["unreadable"],
                 "fps": n / wall if wall > 0 and n else math.nan,
                 "loop_time_s": wall,

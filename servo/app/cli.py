@@ -14,7 +14,19 @@ import sys
 
 from ._cliutil import EXIT_BAD_INPUT, UserError, setup_logging
 
-COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay", "sweep", "calibrate"]
+COMMANDS = [
+    "scenes",
+    "snapshot",
+    "features",
+    "sim",
+    "profile",
+    "track",
+    "teach",
+    "demo",
+    "replay",
+    "sweep",
+    "calibrate",
+]
 
 
 def _load(name: str):

@@ -72,7 +72,8 @@ def run(args) -> int:
     else:
         print(
             f"replay: {summary['frames']} frames ({summary['frames_ok']} ok, {summary['frames_partial']} partial, "
-            f"{summary['frames_lost']} lost, {summary['frames_unreadable']} unreadable) at "
+            f"{summary['frames_lost']} lost, {summary['frames_stopped']} stopped, "
+            f"{summary['frames_unreadable']} unreadable) at "
             f"{summary['fps']:.0f} frames/s",
             file=sys.stderr,
         )
