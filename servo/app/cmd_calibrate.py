@@ -12,8 +12,6 @@ from ._cliutil import EXIT_FAILED, UserError, add_json_flag, emit_json
 HELP = "camera calibration from chessboard or ChArUco views (image files, folders or a video)"
 log = logging.getLogger("vservo")
 
-IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm")
-VIDEO_EXT = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
 #: views taken from a video, evenly spaced (neighbouring frames add little but time)
 MAX_VIDEO_VIEWS = 40
 
@@ -33,54 +31,32 @@ def add_arguments(p) -> None:
     add_json_flag(p)
 
 
-def _read_view(path: Path):
-    """One RGB view (the image reader every command uses; EXIF orientation applied), or None."""
-    from ._replay import _read_image_file
-
-    img, _ = _read_image_file(path)
-    return img
-
-
-def _video_views(path: Path, n_max: int):
-    """Up to ``n_max`` frames of a video, evenly spaced: (name "VIDEO#frame", RGB image)."""
-    import cv2
-
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise UserError(f"INPUT {path}: cannot open the video")
-    frames = []
-    while True:
-        ok, bgr = cap.read()
-        if not ok:
-            break
-        frames.append(bgr)
-    cap.release()
-    if not frames:
-        raise UserError(f"INPUT {path}: the video has no readable frame")
-    pick = np.unique(np.linspace(0, len(frames) - 1, min(n_max, len(frames))).round().astype(int))
-    for k in pick:
-        yield f"{path}#{k}", cv2.cvtColor(frames[k], cv2.COLOR_BGR2RGB)
-
-
 def _views(inputs):
-    """(name, RGB image or None) for every view, in the order given (folders sorted by name)."""
+    """(name, RGB image or None) for every view, in the order given, through the one frame reader
+    (``vision.open_source``: images with their EXIF orientation, folders sorted by name, videos,
+    bags). A video or bag gives at most :data:`MAX_VIDEO_VIEWS` frames, evenly spaced."""
+    from vservo.vision import InputError, open_source
+
     for text in inputs:
         p = Path(text)
-        if p.is_dir():
-            files = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_EXT)
-            if not files:
-                raise UserError(f"INPUT {text}: folder has no images ({', '.join(IMAGE_EXT)})")
-            for f in files:
-                yield str(f), _read_view(f)
-        elif p.is_file() and p.suffix.lower() in VIDEO_EXT:
-            yield from _video_views(p, MAX_VIDEO_VIEWS)
-        elif p.is_file():
-            img = _read_view(p)
-            if img is None:
-                raise UserError(f"INPUT {text}: not a readable image")
-            yield str(p), img
+        try:
+            src = open_source(p)
+        except InputError as exc:
+            raise UserError(f"INPUT {exc}") from None
+        try:
+            frames = list(src)
+        finally:
+            src.close()
+        if not frames:
+            raise UserError(f"INPUT {text}: no images in it")
+        if src.kind == "folder":
+            names = [str(p / fr.source) if p.is_dir() else str(p) for fr in frames]
         else:
-            raise UserError(f"INPUT {text}: no such file or folder")
+            pick = np.unique(np.linspace(0, len(frames) - 1, min(MAX_VIDEO_VIEWS, len(frames))).round().astype(int))
+            frames = [frames[k] for k in pick]
+            names = [f"{p}#{fr.index}" for fr in frames]
+        for name, fr in zip(names, frames):
+            yield name, fr.image
 
 
 def run(args) -> int:

@@ -8,6 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from vservo.vision import InputError, read_image
+
 from ._cliutil import UserError, add_json_flag, emit_json
 
 HELP = "extract image features (dots, tags, lines, regions, keypoints), optionally matched to a reference image"
@@ -37,16 +39,14 @@ def add_arguments(p) -> None:
 
 
 def _read_image(path: str, name: str) -> np.ndarray:
-    """RGB image through the reader every command uses (EXIF orientation applied)."""
-    from ._replay import _read_image_file
-
+    """RGB image through the reader every command uses (vision.read_image: EXIF orientation applied)."""
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{name} {path}: file not found")
-    img, err = _read_image_file(p)
-    if img is None:
-        raise UserError(f"{name} {path}: not a readable image ({err})")
-    return img
+    try:
+        return read_image(p)  # the one image reader: the pixels every command sees
+    except InputError as exc:
+        raise UserError(f"{name} {path}: not a readable image ({str(exc).removeprefix(str(p) + ': ')})") from None
 
 
 def _parse_color(text):

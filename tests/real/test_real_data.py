@@ -292,7 +292,5 @@ def test_exif_orientation_is_applied_by_every_command(tmp_path, capsys):
     rc, out, err = _features(capsys, p, "--camera", cam, "--family", "aruco_6x6_250")
     assert rc == 0 and (out["width"], out["height"]) == (480, 640) and "scaled" not in err
     assert out["n_tags"] == 17
-    from vservo.servo.app._replay import _read_image_file
-
-    img, _ = _read_image_file(p)
+    img = V.read_image(p)  # the one reader (replay, teach, calibrate use it too)
     assert img.shape == upright.shape and np.abs(img.astype(int) - upright).max() <= 2
