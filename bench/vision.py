@@ -5,6 +5,12 @@
 Frames are rendered from the built-in scenes when GL is available (default scene for dots,
 tags, lines, regions; poster scene for ORB+match and KLT), else drawn synthetically.
 Targets (issue 3): dots <= 2, tags <= 5, lines <= 10, ORB+match <= 15, KLT <= 2 ms.
+
+``--real`` adds the figures on the real third-party files of data/real (issue 12): line
+re-acquisition (``register_lines``) at 8, 32 and 64 reference lines of a real photo, ours vs the
+former exhaustive search (alternating rounds, medians; target <= 20 ms at 64), line replay
+frames/s on the real static-camera clip, and ORB keypoints detected + matched per frame at
+704x576 (crops of that clip).
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=50)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--real", action="store_true", help="also the figures on data/real (issue 12)")
     args = ap.parse_args(argv)
     source, cam, img, ref, cur, nxt = _frames()
     km = V.KeypointMatcher(ref)
@@ -113,6 +120,8 @@ def main(argv=None) -> int:
         "orb_reference_keypoints": len(km),
         "results": rows,
     }
+    if args.real:
+        out["real"] = real_figures(max(5, args.repeat // 5))
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -123,7 +132,98 @@ def main(argv=None) -> int:
             ok = "-" if r["ok"] is None else ("yes" if r["ok"] else "NO")
             print(f"{r['extractor']:<12} {r['median_ms']:>10.2f} {tgt:>8}  {ok}")
         print(f"(KLT: {n_klt} points; ORB: {len(km)} reference keypoints)")
+        if args.real:
+            r = out["real"]
+            print("\nreal data (data/real):")
+            for row in r["register_lines"]:
+                print(
+                    f"  register_lines K={row['K']:>2}: {row['ours_ms']:8.2f} ms  exhaustive {row['exhaustive_ms']:8.2f} ms"
+                    f"  ratio {row['ratio']:6.1f}x  same result {row['same']}"
+                )
+            print(f"  line replay, real static clip {r['line_replay']['size']}: {r['line_replay']['fps']:.1f} frames/s")
+            kp = r["keypoints_704x576"]
+            print(
+                f"  ORB keypoints 704x576: {kp['keypoints_per_frame']:.0f} keypoints/frame, detect+match "
+                f"{kp['match_ms']:.1f} ms/frame, {kp['inliers_median']:.0f} inliers (budget {kp['budget']})"
+            )
     return 0
+
+
+def real_figures(repeat: int) -> dict:
+    """Issue 12's figures on data/real: line registration, line replay rate, keypoints at 704x576."""
+    import tempfile
+
+    import cv2
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.vision.test_registration_lines import _exhaustive
+
+    real = Path(__file__).resolve().parents[1] / "data" / "real"
+    photo = cv2.cvtColor(cv2.imread(str(real / "building.jpg")), cv2.COLOR_BGR2RGB)
+    cam = V.Camera.from_fov(photo.shape[1], photo.shape[0], 60.0)
+    # the same photo scaled by 1.04 about a point and shifted: a real line set seen again
+    moved = cv2.warpAffine(photo, np.float32([[1.04, 0, -12], [0, 1.04, -9]]), photo.shape[1::-1])
+    det = V.detect_lines(moved, cam)
+    f_px = 0.5 * (cam.fx + cam.fy)
+    rows = []
+    for K in (8, 32, 64):
+        ref = V.measure_lines(photo, cam, max_lines=K)
+        t_ours, t_ex = [], []
+        for _ in range(repeat):  # alternating rounds: the machine's load hits both alike
+            t0 = time.perf_counter()
+            a = V.register_lines(ref, det, f_px)
+            t_ours.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            b = _exhaustive(ref, det, f_px)
+            t_ex.append(time.perf_counter() - t0)
+        same = (a is None and b is None) or (
+            a is not None and b is not None and np.allclose(a.values[:, 0], b, rtol=0, atol=1e-12)
+        )
+        o, e = float(np.median(t_ours)) * 1e3, float(np.median(t_ex)) * 1e3
+        rows.append({"K": len(ref), "ours_ms": o, "exhaustive_ms": e, "ratio": e / o, "same": bool(same)})
+    # line replay on the real static clip (decode + lines + servo step, no video, no plots)
+    from vservo.servo.app._replay import ReplayOptions, run_replay
+
+    clip = real / "static_camera.mp4"
+    cap = cv2.VideoCapture(str(clip))
+    ok, first = cap.read()
+    frames = [first]
+    while True:
+        ok, fr = cap.read()
+        if not ok:
+            break
+        frames.append(fr)
+    cap.release()
+    with tempfile.TemporaryDirectory() as d:
+        dp = Path(d)
+        cv2.imwrite(str(dp / "ref.png"), first)
+        V.save_camera(V.Camera.from_fov(first.shape[1], first.shape[0], 60.0), dp / "cam.yml")
+        summ = run_replay(
+            ReplayOptions(
+                clip, dp / "ref.png", dp / "out", dp / "cam.yml", features="lines", video=False, plots=False,
+                progress=False,
+            )
+        )  # fmt: skip
+    line_replay = {"size": f"{first.shape[1]}x{first.shape[0]}", "frames": summ["frames"], "fps": summ["fps"]}
+    # keypoints per frame at 704x576: centre crops of the clip, matched to the first
+    x0 = (first.shape[1] - 704) // 2
+    crops = [cv2.cvtColor(f[:, x0 : x0 + 704], cv2.COLOR_BGR2RGB) for f in frames[:20]]
+    km = V.KeypointMatcher(crops[0])
+    n_kp, t_m, n_in = [], [], []
+    for c in crops[1:]:
+        n_kp.append(len(V.detect_keypoints(c)[0]))
+        t0 = time.perf_counter()
+        m = km.match(c)
+        t_m.append(time.perf_counter() - t0)
+        n_in.append(len(m))
+    kp = {
+        "size": "704x576",
+        "budget": V.KEYPOINT_BUDGET,
+        "keypoints_per_frame": float(np.median(n_kp)),
+        "match_ms": float(np.median(t_m)) * 1e3,
+        "inliers_median": float(np.median(n_in)),
+    }
+    return {"register_lines": rows, "line_replay": line_replay, "keypoints_704x576": kp}
 
 
 if __name__ == "__main__":

@@ -90,7 +90,14 @@ from ._pose import (
     tag_object_points,
 )
 from ._regions import Region, match_regions, normalized_area_features, segment_regions
-from ._registration import AMBIGUITY_RATIO, localize_points, pose_from_points, register_lines, register_points
+from ._registration import (
+    AMBIGUITY_RATIO,
+    LINE_ANCHORS,
+    localize_points,
+    pose_from_points,
+    register_lines,
+    register_points,
+)
 from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids, tag_families_in
 
 __all__ = [
@@ -110,6 +117,7 @@ __all__ = [
     "localize_points",
     "pose_from_points",
     "register_lines",
+    "LINE_ANCHORS",
     "register_points",
     "SE3",
     "Mat",

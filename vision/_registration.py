@@ -13,7 +13,7 @@ r"""Registration of known feature patterns in an image, pose from points, and lo
 from __future__ import annotations
 
 import math
-from itertools import combinations, product
+from itertools import combinations
 
 import cv2
 import numpy as np
@@ -25,6 +25,7 @@ from ._pose import PoseSolution, solve_pnp
 
 __all__ = [
     "AMBIGUITY_RATIO",
+    "LINE_ANCHORS",
     "localize_points",
     "pose_from_points",
     "register_lines",
@@ -77,15 +78,37 @@ def register_points(ref_uv: np.ndarray, det_uv: np.ndarray, gate_px: float, max_
     return pred
 
 
+#: reference lines whose triples seed the hypotheses (the longest: the reference's order): the
+#: cost of the search is fixed by it, not by the number of reference lines K (all K only score).
+#: On a real photo (building.jpg) scaled 0.9-1.1 and shifted, 20 found the pattern at K = 32 and
+#: 64 where 16 did not (the longest 16 lines' true matches were not all among their candidates)
+LINE_ANCHORS = 20
+#: best-conditioned anchor triples kept, and detections per anchor line tried
+LINE_TRIPLES, LINE_CANDIDATES = 40, 5
+#: with more lines than anchors: hypotheses kept after scoring on the anchors, scored on all K
+LINE_SHORTLIST = 256
+
+
 def register_lines(ref: Measurement, lines, f_px: float, max_angle_deg: float = 8.0, tol_px: float = 4.0):
     """Where the reference lines lie among the detected (oriented) lines.
 
     Model: the image is scaled by s and shifted by (tx, ty) (normalized coordinates), which maps
-    a line (rho, theta) to (s rho + tx cos theta + ty sin theta, theta). Every triple of
-    reference lines with independent rows, paired with every triple of detections of similar
-    angle and the same edge polarity, gives (s, tx, ty); the one that brings the most reference
-    lines within ``tol_px`` of a detection wins. Returns a prediction Measurement (the
-    reference's rows with predicted rho) or None.
+    a line (rho, theta) to (s rho + tx cos theta + ty sin theta, theta). Triples of reference
+    lines with independent rows, paired with every triple of detections of similar angle and
+    the same edge polarity, give (s, tx, ty); the one that brings the most reference lines
+    within ``tol_px`` of a detection wins (ties: the smallest summed distance). Returns a
+    prediction Measurement (the reference's rows with predicted rho) or None.
+
+    Cost: the triples come from the first :data:`LINE_ANCHORS` reference lines with a
+    candidate (the reference's order, longest first), the :data:`LINE_TRIPLES` best conditioned,
+    each with up to :data:`LINE_CANDIDATES` ^ 3 detection triples, so at most
+    H = 40 * 125 hypotheses whatever K, scored on the anchor lines; the best
+    :data:`LINE_SHORTLIST` are scored on all K lines, each by a binary search among the line's
+    compatible detections: O(K N) to set up, O(H log N + LINE_SHORTLIST K log N) to score —
+    O(K^2) in all (it was O(K^3): every triple of the K lines). With more lines than anchors
+    the winner is then refined by least squares on the lines it fits (kept while it fits no
+    fewer). With K <= LINE_ANCHORS the hypotheses and the
+    choice are those of the exhaustive search (the same to rounding: one solve per triple).
     """
     ok = np.flatnonzero(ref.valid)
     if len(ok) < 3 or len(lines) < 3:
@@ -94,40 +117,52 @@ def register_lines(ref: Measurement, lines, f_px: float, max_angle_deg: float = 
     dr, dt = np.asarray(lines.rho, float), np.asarray(lines.theta, float)
     dang = np.abs(wrap_angle(dt[None, :] - rt[:, None]))  # (K, N)
     compat = dang < math.radians(max_angle_deg)
-    cand = [np.flatnonzero(compat[j])[:5] for j in range(len(ok))]
+    C = LINE_CANDIDATES
+    cand = np.full((len(ok), C), -1)
+    for j in range(len(ok)):
+        c = np.flatnonzero(compat[j])[:C]
+        cand[j, : len(c)] = c
     rows = np.column_stack([rr, np.cos(rt), np.sin(rt)])
-    triples = []
-    for tri in combinations(range(len(ok)), 3):
-        if any(len(cand[j]) == 0 for j in tri):
-            continue
-        sv = np.linalg.svd(rows[list(tri)], compute_uv=False)
-        if sv[-1] > 1e-3 * sv[0]:
-            triples.append((sv[-1] / sv[0], tri))
-    triples = [tri for _, tri in sorted(triples, reverse=True)[:40]]
-    if not triples:
+    # anchors: the first reference lines with a candidate (the reference's order: longest first)
+    anchors = np.flatnonzero(cand[:, 0] >= 0)[:LINE_ANCHORS]
+    tris = np.array(list(combinations(anchors, 3)), int).reshape(-1, 3)
+    if not len(tris):
         return None
-    A_list, b_list = [], []
-    for tri in triples:
-        for dets in product(*(cand[j] for j in tri)):
-            A_list.append(rows[list(tri)])
-            b_list.append(dr[list(dets)])
-    A, b = np.array(A_list), np.array(b_list)
+    sv = np.linalg.svd(rows[tris], compute_uv=False)  # (T, 3), batched
+    cond = sv[:, -1] / sv[:, 0]
+    # the best-conditioned first; ties: the later triple first (as sorted(..., reverse=True))
+    order = np.lexsort((tris[:, 2], tris[:, 1], tris[:, 0], cond))[::-1]
+    order = order[sv[order, -1] > 1e-3 * sv[order, 0]][:LINE_TRIPLES]
+    if not len(order):
+        return None
+    # every detection triple of each reference triple (itertools.product's order), one batched solve
+    combo = np.indices((C, C, C)).reshape(3, -1).T  # (C^3, 3)
+    G = cand[tris[order]][:, np.arange(3)[None, :], combo]  # (T, C^3, 3) detection indices, -1: none
     try:
-        x = np.linalg.solve(A, b[..., None])[..., 0]  # (M, 3): s, tx, ty
+        X = np.linalg.solve(rows[tris[order]], dr[G].transpose(0, 2, 1)).transpose(0, 2, 1)  # (T, C^3, 3)
     except np.linalg.LinAlgError:
         return None
+    x = X[(G >= 0).all(axis=2)]  # (M, 3): s, tx, ty
     good = (x[:, 0] > 0.3) & (x[:, 0] < 3.0)
     if not good.any():
         return None
     x = x[good]
+    if len(ok) > len(anchors) and len(x) > LINE_SHORTLIST:
+        # score on the anchor lines first, then only the best hypotheses on all K lines
+        d_a = _nearest_compatible_px(x @ rows[anchors].T, dr, compat[anchors], f_px)
+        h_a = (d_a < tol_px).sum(axis=1)
+        r_a = np.where(d_a < tol_px, d_a, 0.0).sum(axis=1)
+        x = x[np.sort(np.lexsort((r_a, -h_a))[:LINE_SHORTLIST])]
     pred = x @ rows.T  # (M, K) predicted rho
-    d = np.abs(pred[:, :, None] - dr[None, None, :]) * f_px  # (M, K, N) [px]
-    d = np.where(compat[None], d, np.inf).min(axis=2)
+    d = _nearest_compatible_px(pred, dr, compat, f_px)  # (M, K) [px]
     hits = (d < tol_px).sum(axis=1)
     resid = np.where(d < tol_px, d, 0.0).sum(axis=1)
     best = int(np.lexsort((resid, -hits))[0])
     if hits[best] < 3:
         return None
+    if len(ok) > len(anchors):
+        pred = _refine_line_fit(x[best], rows, dr, compat, f_px, tol_px, int(hits[best]))[None]
+        best = 0
     vals = ref.values.copy()
     vals[ok, 0] = pred[best]
     return Measurement(
@@ -141,6 +176,43 @@ def register_lines(ref: Measurement, lines, f_px: float, max_angle_deg: float = 
         association=ref.association,
         extra=dict(ref.extra),
     )
+
+
+def _refine_line_fit(x, rows, dr, compat, f_px: float, tol_px: float, hits: int, rounds: int = 3) -> np.ndarray:
+    """Least-squares (s, tx, ty) on the lines that ``x`` brings within ``tol_px`` of a detection
+    (each paired with its nearest compatible one), repeated while it brings no fewer; returns
+    the predicted rho (K,)."""
+    pred = rows @ x
+    for _ in range(rounds):
+        D = np.where(compat, np.abs(pred[:, None] - dr[None, :]) * f_px, np.inf)  # (K, N)
+        j = D.argmin(axis=1)
+        inl = D[np.arange(len(pred)), j] < tol_px
+        if inl.sum() < 3:
+            break
+        x_new, *_ = np.linalg.lstsq(rows[inl], dr[j[inl]], rcond=None)
+        p_new = rows @ x_new
+        h_new = int((_nearest_compatible_px(p_new[None], dr, compat, f_px)[0] < tol_px).sum())
+        if h_new < hits:
+            break
+        pred, hits = p_new, h_new
+    return pred
+
+
+def _nearest_compatible_px(pred, dr, compat, f_px: float) -> np.ndarray:
+    """Distance [px] from each predicted rho ``pred`` (M, K) to the nearest detection rho ``dr``
+    (N,) among those compatible with line k (``compat`` (K, N)); inf where none. Binary search
+    per line: O(M K log N)."""
+    M, K = pred.shape
+    out = np.full((M, K), np.inf)
+    for k in range(K):
+        r = np.sort(dr[compat[k]])
+        if not len(r):
+            continue
+        i = np.searchsorted(r, pred[:, k])
+        lo = r[np.clip(i - 1, 0, len(r) - 1)]
+        hi = r[np.clip(i, 0, len(r) - 1)]
+        out[:, k] = np.minimum(np.abs(pred[:, k] - lo), np.abs(pred[:, k] - hi)) * f_px
+    return out
 
 
 #: the planar two-fold (IPPE) ambiguity: the two solutions are taken as equally good when the

@@ -294,3 +294,20 @@ def test_exif_orientation_is_applied_by_every_command(tmp_path, capsys):
     assert out["n_tags"] == 17
     img = V.read_image(p)  # the one reader (replay, teach, calibrate use it too)
     assert img.shape == upright.shape and np.abs(img.astype(int) - upright).max() <= 2
+
+
+@pytest.mark.parametrize("M", [((1.04, -12.0, -9.0)), ((0.95, 20.0, 10.0)), ((1.0, 15.0, -4.0))])
+def test_line_pattern_found_among_64_real_lines(M):
+    """Re-acquisition with the 64-line cap real images reach: the photo scaled and shifted."""
+    s, du, dv = M
+    photo = _rgb("building.jpg")
+    cam = V.Camera.from_fov(photo.shape[1], photo.shape[0], 60.0)
+    moved = cv2.warpAffine(photo, np.float32([[s, 0, du], [0, s, dv]]), photo.shape[1::-1])
+    ref = V.measure_lines(photo, cam)
+    assert len(ref) == 64
+    f = cam.fx
+    tx, ty = ((s - 1) * cam.cx + du) / f, ((s - 1) * cam.cy + dv) / f
+    true = s * ref.values[:, 0] + tx * np.cos(ref.values[:, 1]) + ty * np.sin(ref.values[:, 1])
+    pred = V.register_lines(ref, V.detect_lines(moved, cam), f)
+    err = np.abs(pred.values[:, 0] - true) * f
+    assert np.median(err) < 1.0 and (err < 4.0).mean() > 0.8
