@@ -167,7 +167,11 @@ def run(args) -> int:
         if len(tags) == 0:
             out["families_found"] = V.tag_families_in(img, skip=args.family)
     if kind == "keypoints":
-        kp = {"detector": args.detector, "budget": V.KEYPOINT_BUDGET, "n_reference": len(matcher)}
+        kp = {
+            "detector": args.detector,
+            "budget": V.KEYPOINT_BUDGET,
+            "n_reference": len(matcher) if matcher is not None else 0,
+        }
         if ref_img is not None:
             kp.update(meas.extra["matches"].summary())
         out["keypoints"] = kp

@@ -12,9 +12,6 @@ from ._base import FeatureKind, KindDefaults, Reference, SceneTie
 
 __all__ = ["KEYPOINTS", "Keypoints"]
 
-#: ORB keypoints of the reference image (more: more matches near the goal, slower matching)
-N_REFERENCE_KEYPOINTS = 600
-
 
 class Keypoints(FeatureKind):
     name = "keypoints"
@@ -41,7 +38,7 @@ class Keypoints(FeatureKind):
     )
 
     def reference(self, image, camera: Camera, with_model: bool):
-        matcher = KeypointMatcher(image, n_features=N_REFERENCE_KEYPOINTS)
+        matcher = KeypointMatcher(image)  # vision.KEYPOINT_BUDGET: one budget for every command
         return keypoint_reference(camera, matcher), matcher
 
     def measure(self, image, camera: Camera, reference: Reference, previous: Measurement | None, t: float):

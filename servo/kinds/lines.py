@@ -28,7 +28,8 @@ class Lines(FeatureKind):
     measurement_kind = "lines"
     has_points = False
     defaults = KindDefaults(
-        # edge fits are ~0.1 px accurate: 0.3 px RMS (the offsets at the lines' midpoints) holds
+        # edge fits are ~0.1 px accurate: 0.3 px RMS of the (rho, theta) error's pixel equivalent
+        # (vision.line_error_px; the rendered lines scene converges to 0.22 px) holds
         stop_px=0.3,
         # two non-parallel lines fix the 2 DOF of a unicycle seen from a level camera
         min_features=2,
