@@ -182,7 +182,7 @@ def real_figures(repeat: int) -> dict:
         o, e = float(np.median(t_ours)) * 1e3, float(np.median(t_ex)) * 1e3
         rows.append({"K": len(ref), "ours_ms": o, "exhaustive_ms": e, "ratio": e / o, "same": bool(same)})
     # line replay on the real static clip (decode + lines + servo step, no video, no plots)
-    from vservo.servo.app._replay import ReplayOptions, run_replay
+    from vservo.servo.app import run_replay
 
     clip = real / "static_camera.mp4"
     cap = cv2.VideoCapture(str(clip))
@@ -199,11 +199,9 @@ def real_figures(repeat: int) -> dict:
         cv2.imwrite(str(dp / "ref.png"), first)
         V.save_camera(V.Camera.from_fov(first.shape[1], first.shape[0], 60.0), dp / "cam.yml")
         summ = run_replay(
-            ReplayOptions(
-                clip, dp / "ref.png", dp / "out", dp / "cam.yml", features="lines", video=False, plots=False,
-                progress=False,
-            )
-        )  # fmt: skip
+            input=clip, reference=dp / "ref.png", out=dp / "out", camera=dp / "cam.yml", features="lines",
+            video=False, plots=False, progress=False,
+        ).to_dict()  # fmt: skip
     line_replay = {"size": f"{first.shape[1]}x{first.shape[0]}", "frames": summ["frames"], "fps": summ["fps"]}
     # keypoints per frame at 704x576: centre crops of the clip, matched to the first
     x0 = (first.shape[1] - 704) // 2
