@@ -3,6 +3,15 @@
 Imports nothing else of vservo: usable alone.
 """
 
+from ._calibrate import (
+    CHARUCO_DICTS,
+    BoardSpec,
+    CalibrationFailed,
+    CalibrationResult,
+    calibrate_views,
+    detect_board,
+    parse_board,
+)
 from ._camera import CalibrationError, Camera, load_camera, save_camera
 from ._dots import DotSet, circle_centre, detect_dots, ellipse_conic
 from ._frames import (
@@ -38,9 +47,27 @@ from ._geometry import (
     wrap_angle,
 )
 from ._image import as_gray, check_image
-from ._keypoints import KeypointMatcher, KeypointMatches, detect_keypoints
+from ._keypoints import (
+    GATE_MIN_INLIERS,
+    GATE_MIN_RATIO,
+    KEYPOINT_BUDGET,
+    KEYPOINT_METHODS,
+    KeypointMatcher,
+    KeypointMatches,
+    detect_keypoints,
+)
 from ._klt import KLTTracker, TrackState
-from ._lines import LineMatch, LineSet, detect_lines, line_from_points, match_lines, nearest_representative
+from ._lines import (
+    MERGE_GAP_PX,
+    LineMatch,
+    LineSet,
+    detect_lines,
+    line_error_px,
+    line_from_points,
+    line_px_scales,
+    match_lines,
+    nearest_representative,
+)
 from ._measurement import (
     Measurement,
     associate_nearest,
@@ -63,8 +90,15 @@ from ._pose import (
     tag_object_points,
 )
 from ._regions import Region, match_regions, normalized_area_features, segment_regions
-from ._registration import AMBIGUITY_RATIO, localize_points, pose_from_points, register_lines, register_points
-from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids
+from ._registration import (
+    AMBIGUITY_RATIO,
+    LINE_ANCHORS,
+    localize_points,
+    pose_from_points,
+    register_lines,
+    register_points,
+)
+from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids, tag_families_in
 
 __all__ = [
     "BAG_SUFFIXES",
@@ -83,6 +117,7 @@ __all__ = [
     "localize_points",
     "pose_from_points",
     "register_lines",
+    "LINE_ANCHORS",
     "register_points",
     "SE3",
     "Mat",
@@ -99,6 +134,13 @@ __all__ = [
     "rot_y",
     "rot_z",
     "save_camera",
+    "BoardSpec",
+    "CalibrationFailed",
+    "CalibrationResult",
+    "CHARUCO_DICTS",
+    "calibrate_views",
+    "detect_board",
+    "parse_board",
     "skew",
     "thetau",
     "thetau_to_R",
@@ -116,9 +158,14 @@ __all__ = [
     "detect_tags",
     "refine_quad_edges",
     "tag_corner_ids",
+    "tag_families_in",
     "KeypointMatcher",
     "KeypointMatches",
     "detect_keypoints",
+    "KEYPOINT_BUDGET",
+    "GATE_MIN_INLIERS",
+    "GATE_MIN_RATIO",
+    "KEYPOINT_METHODS",
     "KLTTracker",
     "TrackState",
     "LineSet",
@@ -127,6 +174,9 @@ __all__ = [
     "match_lines",
     "line_from_points",
     "nearest_representative",
+    "line_error_px",
+    "MERGE_GAP_PX",
+    "line_px_scales",
     "Region",
     "segment_regions",
     "match_regions",

@@ -10,7 +10,9 @@ threaded from frame to frame, so that replaying a teach run's saved frames with 
 Per-frame status (``log.csv``):
 
 - ``ok`` / ``partial``: the step's status (all / some reference features matched);
-- ``lost``: too few features (the pipeline's ``lost`` and ``stop``; ``step_status`` keeps which);
+- ``lost``: too few features (the pipeline's ``lost`` and ``stop``; ``step_status`` keeps which;
+  the summary counts them apart: ``frames_lost`` held waiting to re-acquire, ``frames_stopped``
+  after the hold ran out);
 - ``unreadable``: the frame could not be decoded or has the wrong size; logged with the reason
   in ``detail``, the servo state is not advanced.
 
@@ -334,7 +336,7 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
     run = RunFolder(opt.out)
     logf = CsvLog(run.file("log.csv", "log"), LOG_COLUMNS)
     video = VideoOut(run.file("video.mp4", "video"), src.fps or 1.0 / cfg.dt) if opt.video else None
-    counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0}
+    counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0, "stopped": 0}
     head: dict[str, Any] = {
         "seed": int(s.doc.get("run", {}).get("seed", 0)) if s.doc else 0,
         "reference": str(opt.reference),
@@ -363,6 +365,8 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
         yield from s.frames
 
     def record(fr: Frame, status: str, res: StepResult | None, detail: str) -> None:
+        if status == "stop" or (res is not None and res.status == "stop"):
+            counts["stopped"] += 1  # logged "lost" (the contract's statuses), counted apart
         status = "lost" if status in ("lost", "stop") else status
         logf.write(_row(fr, status, res, detail, K))
         if video is not None:
@@ -413,7 +417,8 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
             frames=n,
             frames_ok=counts["ok"],
             frames_partial=counts["partial"],
-            frames_lost=counts["lost"],
+            frames_lost=counts["lost"] - counts["stopped"],
+            frames_stopped=counts["stopped"],
             frames_unreadable=counts["unreadable"],
             fps=n / wall if wall > 0 and n else math.nan,
             stop_rule="interrupted" if interrupted else state["rule"],
