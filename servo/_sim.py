@@ -44,10 +44,11 @@ from ._errors import ServoError, SingularInteraction
 from ._features import FeatureSet, Hybrid25DFeature, LineFeature, MomentFeature, PoseFeature, line_from_points
 from ._laws import IBVS, PBVS, AdaptiveGain, Hybrid25D
 from ._robots import FreeCamera, Unicycle, camera_mount
+from ._sim_more import MORE_KINDS, MORE_NEED, more_features, more_options, simulate_luminance
 
 __all__ = ["SimConfig", "SimResult", "load_sim_config", "simulate", "FEATURE_KINDS"]
 
-FEATURE_KINDS = ("points", "lines", "moments", "pbvs", "hybrid")
+FEATURE_KINDS = ("points", "lines", "moments", "pbvs", "hybrid") + MORE_KINDS
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +78,7 @@ class SimConfig:
     stop_on_lost: bool = True
     retreat_factor: float = 10.0
     unicycle: Unicycle | None = None
+    extra: dict | None = None  # what the kinds of _sim_more need (circle, texture, law, ...)
 
 
 @dataclass(frozen=True, eq=False)
@@ -215,6 +217,8 @@ def load_sim_config(source) -> SimConfig:
         "retreat_factor",
         "mount",
         "unicycle",
+        "segment_form",
+        "luminance",
     }
     unknown = sorted(set(doc) - known)
     if unknown:
@@ -270,7 +274,7 @@ def load_sim_config(source) -> SimConfig:
     pts = np.asarray(tgt["points"], dtype=float) if isinstance(tgt["points"], list) else None
     if pts is None or pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 1 or not np.all(np.isfinite(pts)):
         raise _bad("target.points", "a list of [x, y, z] (metres)", tgt["points"])
-    need = {"points": 3, "lines": 3, "moments": 3, "pbvs": 4, "hybrid": 4}[features]
+    need = {"points": 3, "lines": 3, "moments": 3, "pbvs": 4, "hybrid": 4, **MORE_NEED}[features]
     if len(pts) < need:
         raise _bad("target.points", f">= {need} points for features = {features!r}", tgt["points"])
     if features in ("lines", "moments", "hybrid", "pbvs") and len(pts) >= 3:
@@ -278,6 +282,7 @@ def load_sim_config(source) -> SimConfig:
         sv = np.linalg.svd(pts - c, compute_uv=False)
         if sv[-1] > 1e-9 * max(sv[0], 1e-12) and features in ("lines", "moments", "hybrid"):
             raise _bad("target.points", f"coplanar points for features = {features!r}", tgt["points"])
+    extra = more_options(doc, tgt, pts, features, path.parent if isinstance(source, (str, Path)) else None)
     unicycle = None
     if robot == "unicycle":
         mnt = doc.get("mount", {})
@@ -341,6 +346,7 @@ def load_sim_config(source) -> SimConfig:
         stop_on_lost=sol,
         retreat_factor=_num(doc, "retreat_factor", 10.0, positive=True),
         unicycle=unicycle,
+        extra=extra,
     )
 
 
@@ -367,6 +373,7 @@ class _Measurer:
         self.goal_wTc = None
         self.goal_cTt: np.ndarray | None = None
         self.goal_moments: tuple[float, float] = (1.0, 1.0)
+        self.goal_depths: np.ndarray | None = None  # Z* per point (features = "depth")
 
     def pixels(self, wTc, noisy: bool):
         P_c = (self.cfg.points_w - wTc[:3, 3]) @ wTc[:3, :3]
@@ -396,6 +403,8 @@ class _Measurer:
         xy = self.assumed.pixel_to_normalized(uv)
         cTw_true = inv_T(wTc)
         kind = cfg.features
+        if kind in MORE_KINDS:
+            return more_features(self, wTc, noisy)
         const = None if cfg.depth == "true" else float(cfg.depth)
         if kind == "points":
             Z = Ztrue if const is None else np.full(len(xy), const)
@@ -442,6 +451,9 @@ def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:
     _, uv, _ = meas.pixels(goal_wTc, noisy=False)
     if cfg.features in ("pbvs", "hybrid"):
         meas.goal_cTt = meas.pose_cTt(goal_wTc, uv)
+    if cfg.features == "depth":
+        cTt = meas.pose_cTt(goal_wTc, uv)
+        meas.goal_depths = cfg.points_w @ cTt[2, :3] + cTt[2, 3]
     if cfg.features == "moments":
         xy = meas.assumed.pixel_to_normalized(uv)
         a_star = MomentFeature.from_polygon(xy, (0.0, 0.0, 1.0), ("a",)).value()[0]
@@ -469,6 +481,8 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     the camera retreats too far (``"retreat"``), L̂ is singular (``"singular"``) or after
     ``max_steps`` (``"max_steps"``).
     """
+    if cfg.features == "luminance":
+        return simulate_luminance(cfg, record)
     rng = np.random.default_rng(cfg.seed)
     meas = _Measurer(cfg, rng)
     uni = cfg.unicycle
@@ -486,7 +500,7 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
         meas_features = lambda T: meas.features(T, True, meas.goal_moments)  # noqa: E731
     else:
         meas_features = lambda T: meas.features(T, True)  # noqa: E731
-    Law = {"points": IBVS, "lines": IBVS, "moments": IBVS, "pbvs": PBVS, "hybrid": Hybrid25D}[cfg.features]
+    Law = {"pbvs": PBVS, "hybrid": Hybrid25D}.get(cfg.features, IBVS)
     L_from: Any = cfg.interaction  # one of L_CHOICES, checked at load
     law = Law(gain=cfg.gain, L_from=L_from, stop_error=cfg.stop_error, mu=cfg.mu, warn_margin=False)
     d_ref = max(
