@@ -43,6 +43,18 @@ from ._features import (
     polygon_moments,
     thetau_interaction,
 )
+from ._features_more import (
+    DepthFeature,
+    EllipseFeature,
+    Point3DFeature,
+    PolarPointFeature,
+    SegmentFeature,
+    VanishingPointFeature,
+    circle_conic,
+    ellipse_from_conic,
+    ellipse_moments,
+    vanishing_point_of_lines,
+)
 from ._laws import (
     IBVS,
     PBVS,
@@ -55,6 +67,16 @@ from ._laws import (
     pinv_checked,
     robot_pose_error,
     stability_margin,
+)
+from ._luminance import (
+    LuminanceFeature,
+    PhotometricLaw,
+    PhotometricState,
+    image_gradients,
+    luminance_feature,
+    roi_pixels,
+    texture_homography,
+    warp_texture,
 )
 from ._robots import (
     R_ROBOT_CAMERA_FORWARD,
@@ -69,6 +91,17 @@ from ._robots import (
     wheel_speeds,
 )
 from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
+from ._tasks import (
+    RedundantLaw,
+    TaskStep,
+    joint_limit_task,
+    large_projection_operator,
+    null_space_projector,
+    prioritized,
+    switching_weight,
+    visibility_task,
+    wheel_speed_task,
+)
 
 __all__ = [
     # errors
@@ -91,6 +124,24 @@ __all__ = [
     "point_set_moments",
     "plane_inverse_depth",
     "line_from_points",
+    "EllipseFeature",
+    "SegmentFeature",
+    "PolarPointFeature",
+    "VanishingPointFeature",
+    "Point3DFeature",
+    "DepthFeature",
+    "circle_conic",
+    "ellipse_from_conic",
+    "ellipse_moments",
+    "vanishing_point_of_lines",
+    "LuminanceFeature",
+    "luminance_feature",
+    "image_gradients",
+    "roi_pixels",
+    "texture_homography",
+    "warp_texture",
+    "PhotometricLaw",
+    "PhotometricState",
     # estimation
     "L_CHOICES",
     "broyden_update",
@@ -110,6 +161,16 @@ __all__ = [
     "continuous_start",
     "robot_pose_error",
     "FastPointIBVS",
+    # tasks
+    "RedundantLaw",
+    "TaskStep",
+    "null_space_projector",
+    "large_projection_operator",
+    "switching_weight",
+    "prioritized",
+    "joint_limit_task",
+    "wheel_speed_task",
+    "visibility_task",
     # robots
     "FreeCamera",
     "Unicycle",
