@@ -1,0 +1,154 @@
+r"""The unicycle with a pan joint: the base servos, the pan keeps the target in view.
+
+A demonstration of the tasks of :mod:`._tasks` on the robot (ideal features, exact projection):
+
+- **base-only**: the posture law of Aicardi et al. (:class:`PosturePBVS`'s law, on the robot's
+  pose error) drives the base from a start with a lateral offset; the camera is fixed
+  (pan = 0), and on the way the robot turns away from the target: the features leave the image.
+- **with the pan**: the same base law is the main task, ``J_1 = [I_2, 0]`` on
+  ``q̇ = (v, ω, pan rate)``; the visibility task (the centroid's x at its desired value,
+  ``J_2 = L_xg cJq``) runs in its null space (:func:`prioritized`: the pan rate compensates the
+  base's motion and re-centres the target), plus the pan's joint-limit avoidance
+  (:func:`joint_limit_task`) and a hard clamp at the limits. The features stay in view.
+
+The pose error of the base law is the robot's true pose here (the simulator's ground truth);
+on the rendered robot it would come from PnP on the visible features, which is why keeping them
+in view matters.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vservo.vision import Camera, inv_T, make_T, rot_z, wrap_angle
+
+from ._features import point_interaction
+from ._robots import Unicycle, camera_mount
+from ._tasks import joint_limit_task, prioritized
+
+__all__ = ["PanRunResult", "simulate_pan_visibility", "posture_command"]
+
+#: the wall target of the demonstration: a 0.2 m square 0.7 m ahead of the goal, world frame
+WALL_POINTS = np.array([[2.997, 0.1, 0.2], [2.997, -0.1, 0.2], [2.997, -0.1, 0.4], [2.997, 0.1, 0.4]])
+GOAL = np.array([2.3, 0.0, 0.0])
+
+
+def posture_command(x: float, y: float, phi: float, gamma=0.5, k=1.0, h=1.0) -> tuple[float, float]:
+    r"""Aicardi et al. (1995) posture law on the robot pose ``(x, y, φ)`` in the goal frame.
+
+    ``ρ = |(x, y)|``, ``θ = atan2(-y, -x)``, ``α = θ - φ``;
+    :math:`v = \gamma\cos\alpha\,\rho`, :math:`\omega = k\alpha + \gamma\frac{\cos\alpha\sin\alpha}{\alpha}(\alpha + h\theta)`
+    (the law of :class:`PosturePBVS`, on the robot's pose rather than the camera's).
+    """
+    rho = math.hypot(x, y)
+    theta = math.atan2(-y, -x) if rho > 1e-12 else 0.0
+    alpha = wrap_angle(theta - phi)
+    sinc = math.sin(alpha) / alpha if abs(alpha) > 1e-9 else 1.0
+    return gamma * math.cos(alpha) * rho, k * alpha + gamma * math.cos(alpha) * sinc * (alpha + h * theta)
+
+
+@dataclass(frozen=True, eq=False)
+class PanRunResult:
+    """Outcome of :func:`simulate_pan_visibility`.
+
+    ``reason``: ``"converged"`` (robot pose error below the tolerance), ``"lost"`` (a feature left
+    the image), ``"max_steps"``. ``history`` has per-step ``q`` (x, y, φ[, pan]), ``centroid_px``
+    (u of the features' centroid), ``min_border_px`` (nearest feature to the border) and the command.
+    """
+
+    converged: bool
+    reason: str
+    steps: int
+    final_position_error_m: float
+    final_heading_error_rad: float
+    final_pan_rad: float
+    max_abs_pan_rad: float
+    min_border_px: float
+    history: dict
+
+
+def simulate_pan_visibility(
+    start,
+    pan: bool,
+    *,
+    camera: Camera | None = None,
+    dt: float = 0.05,
+    max_steps: int = 2000,
+    pan_limit: float = math.radians(60.0),
+    visibility_gain: float = 2.0,
+    joint_limit_gain: float = 2.0,
+    tol_m: float = 2e-3,
+    tol_rad: float = math.radians(0.2),
+) -> PanRunResult:
+    """Drive from ``start`` = (x, y, φ) [m, m, rad] to the goal (2.3, 0, 0) with the posture law.
+
+    ``pan``: with the pan joint and the visibility + joint-limit secondary tasks (pan limits
+    ``±pan_limit``), or base-only (camera fixed). The run stops when a feature leaves the image
+    (``"lost"``), when the robot is within ``tol_m`` and ``tol_rad`` of the goal and the pan
+    within ``tol_rad`` of 0 (``"converged"``), or after ``max_steps``.
+    """
+    cam = camera or Camera(554.3, 554.3, 319.5, 239.5, 640, 480)
+    robot = Unicycle(camera_mount((0.1, 0.0, 0.3)), pan=pan, max_pan_rate=1.5)
+    q = np.array(list(start) + ([0.0] if pan else []), dtype=float)
+    goal_q = np.array(list(GOAL) + ([0.0] if pan else []))
+    P_goal = (WALL_POINTS - robot.camera_pose(goal_q)[:3, 3]) @ robot.camera_pose(goal_q)[:3, :3]
+    xg_star = float(np.mean(P_goal[:, 0] / P_goal[:, 2]))
+    wTg = make_T(rot_z(GOAL[2]), [GOAL[0], GOAL[1], 0.0])
+    hist: dict = {"q": [], "centroid_px": [], "min_border_px": [], "command": []}
+    reason, steps, min_border, max_pan = "max_steps", max_steps, math.inf, 0.0
+    for k in range(max_steps + 1):
+        wTc = robot.camera_pose(q)
+        P_c = (WALL_POINTS - wTc[:3, 3]) @ wTc[:3, :3]
+        uv, Z = cam.project(P_c)
+        border = float(
+            np.min(np.minimum.reduce([uv[:, 0], cam.width - 1 - uv[:, 0], uv[:, 1], cam.height - 1 - uv[:, 1]]))
+        )
+        if not np.all(Z > 0):
+            border = -math.inf
+        min_border = min(min_border, border)
+        hist["q"].append(q.tolist())
+        hist["centroid_px"].append(float(np.mean(uv[:, 0])))
+        hist["min_border_px"].append(border)
+        if border < 0:
+            reason, steps = "lost", k
+            break
+        gTr = inv_T(wTg) @ robot.robot_pose(q)
+        x, y, phi = gTr[0, 3], gTr[1, 3], math.atan2(gTr[1, 0], gTr[0, 0])
+        if math.hypot(x, y) < tol_m and abs(phi) < tol_rad and (not pan or abs(q[3]) < tol_rad):
+            reason, steps = "converged", k
+            break
+        if k == max_steps:
+            break
+        v, w = posture_command(x, y, phi)
+        if pan:
+            xy = P_c[:, :2] / P_c[:, 2:]
+            Lp = point_interaction(xy[:, 0], xy[:, 1], P_c[:, 2])
+            J2 = Lp[0::2].mean(axis=0) @ robot.jacobian(q)  # d x_g / d q_dot, (3,)
+            J1 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+            xg = float(np.mean(xy[:, 0]))
+            u, _ = prioritized(J1, [v, w], J2[None, :], [-visibility_gain * (xg - xg_star)])
+            u = u + joint_limit_task([q[3]], -pan_limit, pan_limit, [2], 3, 0.1, joint_limit_gain)
+            # hard limit: never command the pan beyond its range
+            u[2] = min(max(u[2], (-pan_limit - q[3]) / dt), (pan_limit - q[3]) / dt)
+        else:
+            u = np.array([v, w])
+        u, _ = robot.saturate(u)
+        hist["command"].append(u.tolist())
+        q = robot.step(q, u, dt)
+        if pan:
+            max_pan = max(max_pan, abs(float(q[3])))
+    gTr = inv_T(wTg) @ robot.robot_pose(q)
+    return PanRunResult(
+        reason == "converged",
+        reason,
+        int(steps),
+        float(math.hypot(gTr[0, 3], gTr[1, 3])),
+        abs(math.atan2(gTr[1, 0], gTr[0, 0])),
+        float(q[3]) if pan else 0.0,
+        max_pan,
+        float(min_border),
+        hist,
+    )

@@ -1,0 +1,177 @@
+"""Secondary tasks: projectors, the main task left untouched, joint limits, visibility on the pan robot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from vservo.servo import (
+    RedundantLaw,
+    Unicycle,
+    camera_mount,
+    joint_limit_task,
+    large_projection_operator,
+    null_space_projector,
+    point_interaction,
+    prioritized,
+    switching_weight,
+    visibility_task,
+    wheel_speed_task,
+)
+from vservo.servo._pan import WALL_POINTS, simulate_pan_visibility
+from vservo.vision import exp_twist, inv_T, make_T, thetau_to_R
+
+finite = st.floats(-3, 3, allow_nan=False)
+
+
+@settings(max_examples=50, deadline=None)
+@given(J=arrays(float, (3, 5), elements=finite), e=arrays(float, 3, elements=finite))
+def test_projector_properties(J, e):
+    P = null_space_projector(J)
+    np.testing.assert_allclose(J @ P, 0.0, atol=1e-9 * max(1.0, np.abs(J).max()))
+    np.testing.assert_allclose(P @ P, P, atol=1e-9)
+    a = J.T @ e
+    if a @ a < 1e-6:
+        return
+    Pn = large_projection_operator(J, e)
+    np.testing.assert_allclose(Pn, Pn.T, atol=1e-12)
+    np.testing.assert_allclose(Pn @ Pn, Pn, atol=1e-9)
+    assert np.linalg.matrix_rank(Pn, tol=1e-9) == 4
+    np.testing.assert_allclose(e @ J @ Pn, 0.0, atol=1e-9 * max(1.0, np.abs(a).max()))
+
+
+def test_classical_projector_is_zero_for_a_full_rank_task_and_the_large_one_is_not():
+    J = np.random.default_rng(0).normal(size=(8, 3))
+    e = np.random.default_rng(1).normal(size=8)
+    assert np.abs(null_space_projector(J)).max() < 1e-12
+    assert np.linalg.matrix_rank(large_projection_operator(J, e)) == 2
+
+
+def test_switching_weight():
+    assert switching_weight(0.0, 1e-3, 1e-2) == 0.0 and switching_weight(1.0, 1e-3, 1e-2) == 1.0
+    assert 0.0 < switching_weight(5e-3, 1e-3, 1e-2) < 1.0
+    with pytest.raises(ValueError, match="e1 > e0"):
+        switching_weight(0.1, 0.2, 0.1)
+
+
+# --------------------------------------------------------------------------- free camera, classical
+P_W = np.array([[-0.1, -0.1, 0.0], [0.1, 0.1, 0.0]])  # two points: a 4 x 6 task, null space of dimension 2
+
+
+def _two_points(wTc):
+    cTw = inv_T(wTc)
+    P = P_W @ cTw[:3, :3].T + cTw[:3, 3]
+    xy = P[:, :2] / P[:, 2:]
+    return xy.reshape(-1), point_interaction(xy[:, 0], xy[:, 1], P[:, 2])
+
+
+def _run_free(g, projector="classical", dt=0.01, steps=400):
+    wTc = inv_T(make_T(thetau_to_R([0.1, -0.1, 0.3]), [0.05, -0.04, 1.0]))
+    goal = inv_T(make_T(np.eye(3), [0.0, 0.0, 0.8]))
+    s_star, _ = _two_points(goal)
+    law = RedundantLaw(gain=1.0, projector=projector, e0=1e-4, e1=1e-3)
+    es, rates = [], []
+    for _ in range(steps):
+        s, L = _two_points(wTc)
+        e = s - s_star
+        step = law(L, e, g)
+        rates.append(L @ step.q_dot)
+        es.append(e)
+        wTc = wTc @ exp_twist(step.q_dot * dt)
+    return np.array(es), np.array(rates)
+
+
+def test_classical_secondary_task_leaves_the_main_task_rate_unchanged():
+    """Per step ė = J q̇ is the same to 1e-12 with and without a large secondary motion; in
+    closed loop the error trajectories differ only by the integration's higher-order terms,
+    which shrink with dt (measured max difference 1.7e-4 at dt = 0.01 s, 6.6e-6 at 0.001 s, for a
+    start error of 0.126)."""
+    g = np.array([0.3, -0.2, 0.1, 0.5, 0.4, -0.6])
+    e0, r0 = _run_free(None, steps=800)
+    e1, r1 = _run_free(g, steps=800)
+    np.testing.assert_allclose(r1[0], r0[0], atol=1e-12)  # same state: the same rate, to rounding
+    assert np.linalg.norm(e1[-1]) < 5e-4 and np.linalg.norm(e0[-1]) < 1e-4
+    assert np.max(np.abs(e1 - e0)) < 5e-4
+    f0, _ = _run_free(None, dt=0.001, steps=800)
+    f1, _ = _run_free(g, dt=0.001, steps=800)
+    assert np.max(np.abs(f1 - f0)) < 2e-5
+
+
+# --------------------------------------------------------------------------- pan robot, large projection
+def _pan_task(q, robot):
+    wTc = robot.camera_pose(q)
+    P = (WALL_POINTS - wTc[:3, 3]) @ wTc[:3, :3]
+    xy = P[:, :2] / P[:, 2:]
+    return xy.reshape(-1), point_interaction(xy[:, 0], xy[:, 1], P[:, 2]) @ robot.jacobian(q)
+
+
+def test_large_projection_gives_freedom_where_the_classical_has_none_and_keeps_the_norm_rate():
+    """IBVS on 4 points with (v, ω, pan): J is 8 x 3, full rank, so P_e = 0; P_‖e‖ leaves the
+    pan free for joint-limit avoidance, and e^T J q̇ (the rate of |e|²/2) is unchanged."""
+    robot = Unicycle(camera_mount((0.1, 0.0, 0.3)), pan=True)
+    goal = np.array([2.3, 0.0, 0.0, 0.0])
+    s_star, _ = _pan_task(goal, robot)
+    q = np.array([2.0, 0.02, 0.05, 0.35])  # pan near its +0.4 rad limit
+    s, J = _pan_task(q, robot)
+    e = s - s_star
+    g = joint_limit_task([q[3]], -0.4, 0.4, [2], 3, activation=0.2, gain=5.0)
+    assert g[2] < 0
+    cl = RedundantLaw(gain=0.5, projector="classical")(J, e, g)
+    lg = RedundantLaw(gain=0.5, projector="large", e0=1e-4, e1=1e-3)(J, e, g)
+    assert np.abs(cl.q_dot_secondary).max() < 1e-12  # nothing left for the classical projector
+    assert lg.weight == 1.0 and lg.q_dot_secondary[2] < -1e-3  # the pan is pulled back
+    assert abs(e @ J @ lg.q_dot_secondary) < 1e-12 * max(1.0, float(np.abs(e @ J).max()))
+    assert e @ J @ lg.q_dot == pytest.approx(e @ J @ lg.q_dot_main, abs=1e-13)
+    # the norm task decreases |e| at rate -λ|e|
+    assert e @ J @ lg.q_dot_main == pytest.approx(-0.5 * (e @ e), rel=1e-10)
+
+
+def test_wheel_speed_task_lowers_the_fast_wheel_without_touching_the_norm_rate():
+    robot = Unicycle(camera_mount((0.1, 0.0, 0.3)), pan=True, max_wheel_speed=1.4)
+    goal = np.array([2.3, 0.0, 0.0, 0.0])
+    s_star, _ = _pan_task(goal, robot)
+    q = np.array([1.6, 0.1, 0.15, -0.1])
+    s, J = _pan_task(q, robot)
+    e = s - s_star
+    W = robot.wheel_matrix()[:2]
+    law = RedundantLaw(gain=2.0, projector="large", e0=1e-4, e1=1e-3)
+    plain = law(J, e)
+    fast = np.abs(W @ plain.q_dot).max()
+    assert fast > 0.8 * 1.4  # the wheel is in the activation band (measured 1.26 rad/s)
+    step = law(J, e, lambda P, q_main: wheel_speed_task(q_main, W, 1.4, P, activation=0.8))
+    assert np.abs(W @ step.q_dot).max() < fast - 1e-3
+    assert abs(e @ J @ step.q_dot_secondary) < 1e-12 * max(1.0, float(np.abs(e @ J).max()))
+
+
+def test_joint_limit_and_visibility_tasks_values():
+    g = joint_limit_task([0.95], -1.0, 1.0, [2], 3, activation=0.1, gain=1.0)
+    assert g[2] == pytest.approx(-(0.95 - 0.8) / 2.0) and g[0] == g[1] == 0.0
+    assert not joint_limit_task([0.0], -1.0, 1.0, [2], 3).any()
+    v = visibility_task([0.1, 0.2, -0.5], 0.3, 0.1, 2, 3, gain=2.0)
+    assert v[2] == pytest.approx(-2.0 * 0.2 / -0.5) and v[0] == v[1] == 0.0
+    q, P1 = prioritized(np.eye(3)[:2], [0.1, 0.2], np.array([[0.5, 0.1, 1.0]]), [0.3])
+    assert q[:2] == pytest.approx([0.1, 0.2]) and 0.5 * 0.1 + 0.1 * 0.2 + q[2] == pytest.approx(0.3)
+    with pytest.raises(ValueError, match="upper > lower"):
+        joint_limit_task([0.0], 1.0, -1.0, [2], 3)
+
+
+# --------------------------------------------------------------------------- the pan robot demo
+STARTS = [(1.3, 0.6, 0.0), (1.5, -0.5, 0.2), (1.4, 0.7, -0.2)]
+
+
+@pytest.mark.parametrize("start", STARTS)
+def test_base_only_loses_the_features_and_the_pan_keeps_them(start):
+    base = simulate_pan_visibility(start, pan=False)
+    assert base.reason == "lost" and base.steps < 60
+    lim = math.radians(30.0)
+    pan = simulate_pan_visibility(start, pan=True, pan_limit=lim)
+    assert pan.converged, pan.reason
+    assert pan.min_border_px > 50.0  # every feature at least 50 px inside the image, every step
+    assert pan.max_abs_pan_rad <= lim + 1e-12  # measured: the clamp holds it at 30.0 deg
+    assert pan.final_position_error_m < 2e-3 and pan.final_heading_error_rad < math.radians(0.2)
+    assert abs(pan.final_pan_rad) < math.radians(0.2)
