@@ -140,7 +140,7 @@ class EllipseFeature:
         C = np.asarray(C_c, dtype=float).reshape(3)
         n = np.asarray(n_c, dtype=float).reshape(3)
         n = n / np.linalg.norm(n)
-        return cls(*ellipse_from_conic(circle_conic(C, n, radius)), *plane_inverse_depth(n, float(n @ C)))
+        return cls(*ellipse_from_conic(circle_conic(C, n, radius)), *plane_inverse_depth(np.append(n, -float(n @ C))))
 
     @classmethod
     def from_moments(cls, m, plane_ABC) -> EllipseFeature:

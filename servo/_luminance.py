@@ -121,7 +121,7 @@ def image_gradients(gray, sigma_px: float = 0.0) -> tuple[Mat, Mat, Mat]:
     if g.ndim != 2:
         raise ValueError(f"gray: expected a 2D image, got shape {g.shape}")
     if sigma_px > 0:
-        g = cv2.GaussianBlur(g, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+        g = np.asarray(cv2.GaussianBlur(g, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE), dtype=np.float64)
     Iu = np.empty_like(g)
     Iv = np.empty_like(g)
     Iu[:, 1:-1] = 0.5 * (g[:, 2:] - g[:, :-2])
@@ -139,7 +139,7 @@ def roi_pixels(mask, step_px: int = 1, margin_px: int = 0) -> Mat:
     if m.ndim != 2:
         raise ValueError(f"mask: expected a 2D mask, got shape {m.shape}")
     if margin_px > 0:
-        m = cv2.erode(m, np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8))
+        m = np.asarray(cv2.erode(m, np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)), dtype=np.uint8)
     sub = np.zeros_like(m)
     sub[::step_px, ::step_px] = m[::step_px, ::step_px]
     v, u = np.nonzero(sub)
@@ -196,7 +196,7 @@ def warp_texture(texture, H, size, background: float = 128.0) -> Mat:
     """
     tex = np.asarray(texture, dtype=np.float32)
     if tex.ndim == 3:
-        tex = cv2.cvtColor(tex, cv2.COLOR_RGB2GRAY)
+        tex = np.asarray(cv2.cvtColor(tex, cv2.COLOR_RGB2GRAY), dtype=np.float32)
     return cv2.warpPerspective(
         tex,
         np.asarray(H, dtype=np.float64),

@@ -23,10 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vservo.control import CameraMount, DiffDrive
 from vservo.vision import Camera, inv_T, make_T, rot_z, wrap_angle
 
 from ._features import point_interaction
-from ._robots import Unicycle, camera_mount
+from ._robots import camera_jacobian
 from ._tasks import joint_limit_task, prioritized
 
 __all__ = ["PanRunResult", "simulate_pan_visibility", "posture_command"]
@@ -91,7 +92,9 @@ def simulate_pan_visibility(
     within ``tol_rad`` of 0 (``"converged"``), or after ``max_steps``.
     """
     cam = camera or Camera(554.3, 554.3, 319.5, 239.5, 640, 480)
-    robot = Unicycle(camera_mount((0.1, 0.0, 0.3)), pan=pan, max_pan_rate=1.5)
+    robot = DiffDrive(
+        r=0.05, b=0.3, omega_wheel_max=10.0, mount=CameraMount((0.1, 0.0, 0.3)), pan_joint=pan, pan_rate_max=1.5
+    )
     q = np.array(list(start) + ([0.0] if pan else []), dtype=float)
     goal_q = np.array(list(GOAL) + ([0.0] if pan else []))
     P_goal = (WALL_POINTS - robot.camera_pose(goal_q)[:3, 3]) @ robot.camera_pose(goal_q)[:3, :3]
@@ -126,7 +129,7 @@ def simulate_pan_visibility(
         if pan:
             xy = P_c[:, :2] / P_c[:, 2:]
             Lp = point_interaction(xy[:, 0], xy[:, 1], P_c[:, 2])
-            J2 = Lp[0::2].mean(axis=0) @ robot.jacobian(q)  # d x_g / d q_dot, (3,)
+            J2 = Lp[0::2].mean(axis=0) @ camera_jacobian(robot, q)  # d x_g / d q_dot, (3,)
             J1 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
             xg = float(np.mean(xy[:, 0]))
             u, _ = prioritized(J1, [v, w], J2[None, :], [-visibility_gain * (xg - xg_star)])

@@ -185,7 +185,7 @@ def more_features(meas, wTc, noisy: bool) -> FeatureSet:
             uvb = uvb + meas.rng.normal(0.0, cfg.noise_px, uvb.shape)
         n_c, d = _plane_c(meas, wTc, const)
         xg, yg, n20, n11, n02 = ellipse_from_conic(fit_conic(meas.assumed.pixel_to_normalized(uvb)))
-        return FeatureSet((EllipseFeature(xg, yg, n20, n11, n02, *plane_inverse_depth(n_c, d)),))
+        return FeatureSet((EllipseFeature(xg, yg, n20, n11, n02, *plane_inverse_depth(np.append(n_c, -d))),))
     if kind in ("segments", "polar"):
         Z = Ztrue if const is None else np.full(len(xy), const)
         if kind == "polar":
@@ -193,7 +193,18 @@ def more_features(meas, wTc, noisy: bool) -> FeatureSet:
         N = len(xy)
         pairs = [(0, 1)] if N == 2 else [(i, (i + 1) % N) for i in range(N)]
         return FeatureSet(
-            tuple(SegmentFeature(*xy[i], Z[i], *xy[j], Z[j], opt["normalized"]) for i, j in pairs)  # type: ignore[misc]
+            tuple(
+                SegmentFeature(
+                    float(xy[i, 0]),
+                    float(xy[i, 1]),
+                    float(Z[i]),
+                    float(xy[j, 0]),
+                    float(xy[j, 1]),
+                    float(Z[j]),
+                    opt["normalized"],
+                )
+                for i, j in pairs
+            )
         )
     if kind == "vanishing":
         h = np.column_stack([xy, np.ones(len(xy))])
@@ -224,7 +235,7 @@ def simulate_luminance(cfg, record: bool = True):
     ``luminance.stop_rms`` [grey levels]; the run is ``"lost"`` when a target corner leaves
     the image (the ROI would see the background) only if ``stop_on_lost``.
     """
-    from ._robots import FreeCamera
+    from ._robots import FreeCamera, camera_jacobian
     from ._sim import SimResult
 
     opt = cfg.extra
@@ -255,7 +266,7 @@ def simulate_luminance(cfg, record: bool = True):
         n_c = cTt[:3, 2]
         if cfg.depth != "true":
             return (0.0, 0.0, 1.0 / float(cfg.depth))
-        return plane_inverse_depth(n_c, float(n_c @ cTt[:3, 3]))
+        return plane_inverse_depth(np.append(n_c, -float(n_c @ cTt[:3, 3])))
 
     goal_wTc = pose_of(cfg.goal)
     I_star = image(goal_wTc)
@@ -279,7 +290,7 @@ def simulate_luminance(cfg, record: bool = True):
                 break
         lvl = pst.level
         s = luminance_feature(image(wTc), assumed, roi, plane_ABC=plane_abc(wTc), sigma_px=law.sigmas_px[lvl])
-        cJq = None if cfg.robot == "camera" else robot.jacobian(state)
+        cJq = None if isinstance(robot, FreeCamera) else camera_jacobian(robot, state)
         q, rms, margin, pst = law(s, s_star[lvl], cJq, pst)
         min_margin = min(min_margin, margin)
         if record:

@@ -220,7 +220,7 @@ def joint_limit_task(q, lower, upper, index, M: int, activation: float = 0.1, ga
 def wheel_speed_task(q_dot_main, W, limits, P, activation: float = 0.8, rcond: float = 1e-8) -> Vec:
     r"""Wheel-speed limit avoidance, ``g`` (M,) for the projector ``P``.
 
-    The wheels (rows of ``W @ q_dot``, e.g. :meth:`Unicycle.wheel_matrix`) faster than
+    The wheels (rows of ``W @ q_dot``, e.g. :meth:`vservo.control.DiffDrive.wheel_matrix`) faster than
     ``activation x limit`` are brought back to that speed as far as the free directions allow:
     ``g = (D W P)^+ (r - D W q̇_main)`` with ``D`` selecting the active wheels and ``r`` their
     target speeds (sign kept). ``P g = g`` for an orthogonal projector, so the main task is not

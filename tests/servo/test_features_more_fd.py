@@ -15,6 +15,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from vservo.control import CameraMount, DiffDrive
 from vservo.servo import (
     DepthFeature,
     EllipseFeature,
@@ -22,9 +23,8 @@ from vservo.servo import (
     Point3DFeature,
     PolarPointFeature,
     SegmentFeature,
-    Unicycle,
     VanishingPointFeature,
-    camera_mount,
+    camera_jacobian,
     circle_conic,
     ellipse_from_conic,
     plane_inverse_depth,
@@ -166,10 +166,8 @@ def test_free_camera_interaction_matches_finite_differences(kind, wTc, P):
 @st.composite
 def robot_and_state(draw):
     pan = draw(st.one_of(st.none(), st.floats(-1.0, 1.0)))
-    robot = Unicycle(
-        camera_mount((draw(st.floats(-0.2, 0.3)), draw(st.floats(-0.1, 0.1)), 0.3), draw(st.floats(-0.3, 0.3))),
-        pan=pan is not None,
-    )
+    mount = CameraMount((draw(st.floats(-0.2, 0.3)), draw(st.floats(-0.1, 0.1)), 0.3), draw(st.floats(-0.3, 0.3)))
+    robot = DiffDrive(r=0.05, b=0.3, omega_wheel_max=np.inf, mount=mount, pan_joint=pan is not None)
     q = np.array([draw(st.floats(-0.5, 0.5)), draw(st.floats(-0.5, 0.5)), draw(st.floats(-0.4, 0.4))])
     return robot, np.append(q, [pan]) if pan is not None else q
 
@@ -198,7 +196,7 @@ def test_unicycle_interaction_matches_finite_differences(kind, rq, P):
         assume(np.linalg.norm(P[1][:2] - P[0][:2]) > 0.05)
     f = valid(kind, fun, wTc)
     assume(f is not None)
-    J = robot.jacobian(q)
+    J = camera_jacobian(robot, q)
     cols = []
     for i in range(robot.dof):
         u = np.zeros(robot.dof)
@@ -264,7 +262,11 @@ def test_ellipse_from_conic_matches_polygon_moments_of_the_projected_circle():
     assert np.max(np.abs(res)) < 1e-9 * np.max(np.abs(Q))
     assert ellipse_from_conic(Q) == pytest.approx(tuple(f.value()), abs=1e-12)
     n = inv_T(wTc)[:3, :3] @ [0, 0, 1.0]
-    assert pytest.approx(plane_inverse_depth(n, float(n @ to_cam(wTc, C_w)[0])), abs=1e-12) == (f.A, f.B, f.C)
+    assert pytest.approx(plane_inverse_depth(np.append(n, -float(n @ to_cam(wTc, C_w)[0]))), abs=1e-12) == (
+        f.A,
+        f.B,
+        f.C,
+    )
 
 
 def test_vanishing_point_is_the_image_lines_intersection_and_ignores_translation():

@@ -10,10 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from vservo.control import CameraMount, DiffDrive
 from vservo.servo import (
     RedundantLaw,
-    Unicycle,
-    camera_mount,
+    camera_jacobian,
     joint_limit_task,
     large_projection_operator,
     null_space_projector,
@@ -107,13 +107,13 @@ def _pan_task(q, robot):
     wTc = robot.camera_pose(q)
     P = (WALL_POINTS - wTc[:3, 3]) @ wTc[:3, :3]
     xy = P[:, :2] / P[:, 2:]
-    return xy.reshape(-1), point_interaction(xy[:, 0], xy[:, 1], P[:, 2]) @ robot.jacobian(q)
+    return xy.reshape(-1), point_interaction(xy[:, 0], xy[:, 1], P[:, 2]) @ camera_jacobian(robot, q)
 
 
 def test_large_projection_gives_freedom_where_the_classical_has_none_and_keeps_the_norm_rate():
     """IBVS on 4 points with (v, ω, pan): J is 8 x 3, full rank, so P_e = 0; P_‖e‖ leaves the
     pan free for joint-limit avoidance, and e^T J q̇ (the rate of |e|²/2) is unchanged."""
-    robot = Unicycle(camera_mount((0.1, 0.0, 0.3)), pan=True)
+    robot = DiffDrive(r=0.05, b=0.3, mount=CameraMount((0.1, 0.0, 0.3)), pan_joint=True)
     goal = np.array([2.3, 0.0, 0.0, 0.0])
     s_star, _ = _pan_task(goal, robot)
     q = np.array([2.0, 0.02, 0.05, 0.35])  # pan near its +0.4 rad limit
@@ -132,13 +132,13 @@ def test_large_projection_gives_freedom_where_the_classical_has_none_and_keeps_t
 
 
 def test_wheel_speed_task_lowers_the_fast_wheel_without_touching_the_norm_rate():
-    robot = Unicycle(camera_mount((0.1, 0.0, 0.3)), pan=True, max_wheel_speed=1.4)
+    robot = DiffDrive(r=0.05, b=0.3, omega_wheel_max=1.4, mount=CameraMount((0.1, 0.0, 0.3)), pan_joint=True)
     goal = np.array([2.3, 0.0, 0.0, 0.0])
     s_star, _ = _pan_task(goal, robot)
     q = np.array([1.6, 0.1, 0.15, -0.1])
     s, J = _pan_task(q, robot)
     e = s - s_star
-    W = robot.wheel_matrix()[:2]
+    W = robot.wheel_matrix()
     law = RedundantLaw(gain=2.0, projector="large", e0=1e-4, e1=1e-3)
     plain = law(J, e)
     fast = np.abs(W @ plain.q_dot).max()
