@@ -5,6 +5,7 @@ Imports nothing else of vservo: usable alone.
 
 from ._camera import CalibrationError, Camera, load_camera, save_camera
 from ._dots import DotSet, circle_centre, detect_dots, ellipse_conic
+from ._ellipse import EllipseMeasure, ellipse_of_region, measure_ellipse
 from ._geometry import (
     SE3,
     Mat,
@@ -50,6 +51,7 @@ from ._pose import (
 )
 from ._regions import Region, match_regions, normalized_area_features, segment_regions
 from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids
+from ._vanishing import line_intersections, segments_from_corners, vanishing_point
 
 __all__ = [
     "SE3",
@@ -116,4 +118,11 @@ __all__ = [
     "HomographySolution",
     "estimate_homography",
     "decompose_homography",
+    # ellipse, vanishing points, line intersections (issue 14)
+    "EllipseMeasure",
+    "ellipse_of_region",
+    "measure_ellipse",
+    "vanishing_point",
+    "line_intersections",
+    "segments_from_corners",
 ]
