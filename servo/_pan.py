@@ -56,7 +56,7 @@ class PanRunResult:
     """Outcome of :func:`simulate_pan_visibility`.
 
     ``reason``: ``"converged"`` (robot pose error below the tolerance), ``"lost"`` (a feature left
-    the image), ``"max_steps"``. ``history`` has per-step ``q`` (x, y, φ[, pan]), ``centroid_px``
+    the image), ``"max_steps"``. ``centroid_star_px``: u of the centroid at the goal. ``history`` has per-step ``q`` (x, y, φ[, pan]), ``centroid_px``
     (u of the features' centroid), ``min_border_px`` (nearest feature to the border) and the command.
     """
 
@@ -68,6 +68,7 @@ class PanRunResult:
     final_pan_rad: float
     max_abs_pan_rad: float
     min_border_px: float
+    centroid_star_px: float
     history: dict
 
 
@@ -153,5 +154,6 @@ def simulate_pan_visibility(
         float(q[3]) if pan else 0.0,
         max_pan,
         float(min_border),
+        float(cam.fx * xg_star + cam.cx),
         hist,
     )

@@ -173,5 +173,7 @@ def test_base_only_loses_the_features_and_the_pan_keeps_them(start):
     assert pan.converged, pan.reason
     assert pan.min_border_px > 50.0  # every feature at least 50 px inside the image, every step
     assert pan.max_abs_pan_rad <= lim + 1e-12  # measured: the clamp holds it at 30.0 deg
-    assert pan.final_position_error_m < 2e-3 and pan.final_heading_error_rad < math.radians(0.2)
-    assert abs(pan.final_pan_rad) < math.radians(0.2)
+    # stop rule: 2 mm and 0.2 deg (heading and pan); measured 0.16-0.19 mm
+    assert pan.final_position_error_m < 1e-3
+    # not checked by the rule: the visibility task has the target where the reference has it (measured 4e-6 px)
+    assert abs(pan.history["centroid_px"][-1] - pan.centroid_star_px) < 0.01
