@@ -25,6 +25,10 @@ Extra keys (all optional):
   in feature space, the pose error is reported as is.
 - ``[unicycle]``: ``wheel_radius``, ``wheel_base`` [m], ``max_wheel_speed`` [rad/s], ``pan``
   (bool), ``max_pan_rate`` [rad/s].
+- ``features = "ellipse" | "segments" | "polar" | "vanishing" | "points3d" | "depth" |
+  "luminance"``: see :mod:`._sim_more` (``target.radius``, ``segment_form``,
+  ``target.texture`` and the ``[luminance]`` table). For ``luminance``, ``final_error_norm`` is
+  the RMS intensity error [grey levels] and ``stop_error`` is replaced by ``luminance.stop_rms``.
 """
 
 from __future__ import annotations
