@@ -24,6 +24,9 @@ MATRIX = [
     ("hybrid-tags", "default", "hybrid", "tags"),
     ("hybrid-keypoints", "poster", "hybrid", "keypoints"),
     ("ibvs-keypoints", "poster", "ibvs", "keypoints"),
+    ("ibvs-ellipse", "default", "ibvs", "ellipse"),
+    ("ibvs-segments", "default", "ibvs", "segments"),
+    ("ibvs-luminance", "poster", "ibvs", "luminance"),
 ]
 
 LIMITS = {"position_m": 0.01, "heading_deg": 1.0, "feature_px": 1.0}

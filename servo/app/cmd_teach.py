@@ -11,13 +11,15 @@ HELP = "teach by showing: approach with MPC, then servo on image features, in a 
 
 
 def add_arguments(p) -> None:
+    from vservo.servo.kinds import KINDS  # the registry names every kind (no list kept here)
+
     p.add_argument("--scene", default="default", help="built-in scene or scene TOML (default: default)")
     p.add_argument("--reference", help="reference image taken at the goal (default: rendered at the scene's goal)")
     p.add_argument("--start", help="start pose x,y,phi_deg (default: the scene's start)")
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
     p.add_argument(
         "--features",
-        choices=["dots", "tags", "lines", "regions", "keypoints"],
+        choices=list(KINDS),
         help="features to servo on (default: the scene's first kind: dots, tags, lines, regions, keypoints)",
     )
     p.add_argument("--out", required=True, help="run folder to write")

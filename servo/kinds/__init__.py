@@ -21,17 +21,23 @@ from ._base import (
     point_depths,
 )
 from .dots import DOTS
+from .ellipse import ELLIPSE
 from .keypoints import KEYPOINTS
 from .lines import LINES
+from .luminance import LUMINANCE
 from .pose import HYBRID, IBVS_SCHEME, PBVS_SCHEME, LawStep, Scheme, hybrid_geometry
 from .regions import REGIONS
+from .segments import SEGMENTS
 from .tags import TAGS
 
 __all__ = [
     "DOTS",
+    "ELLIPSE",
     "KEYPOINTS",
     "LINES",
+    "LUMINANCE",
     "REGIONS",
+    "SEGMENTS",
     "TAGS",
     "KINDS",
     "SCHEMES",
@@ -54,7 +60,9 @@ __all__ = [
 ]
 
 #: THE registry: feature-kind name -> kind object (the only place a name maps to a kind)
-KINDS: dict[str, FeatureKind] = {k.name: k for k in (DOTS, TAGS, LINES, REGIONS, KEYPOINTS)}
+KINDS: dict[str, FeatureKind] = {
+    k.name: k for k in (DOTS, TAGS, LINES, REGIONS, KEYPOINTS, ELLIPSE, SEGMENTS, LUMINANCE)
+}
 #: scheme name -> scheme object
 SCHEMES: dict[str, Scheme] = {s.name: s for s in (IBVS_SCHEME, PBVS_SCHEME, HYBRID)}
 
