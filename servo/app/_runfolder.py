@@ -23,26 +23,30 @@ __all__ = ["CsvLog", "RunFolder", "VideoOut", "read_log"]
 class CsvLog:
     """A CSV log with a fixed header, flushed after every row."""
 
-    def __init__(self, path: Path, columns: list[str]):
-        self.path = Path(path)
+    def __init__(self, path: Path | None, columns: list[str]):
+        """``path`` None: count the rows, write nothing (a run without outputs)."""
+        self.path = Path(path) if path is not None else None
         self.columns = list(columns)
-        self._f = open(self.path, "w", newline="")  # noqa: SIM115 (closed by close(); a log lives across steps)
-        self._w = csv.writer(self._f)
-        self._w.writerow(self.columns)
-        self._f.flush()
         self.rows = 0
+        self._f = None
+        if self.path is not None:
+            self._f = open(self.path, "w", newline="")  # noqa: SIM115 (closed by close(); a log lives across steps)
+            self._w = csv.writer(self._f)
+            self._w.writerow(self.columns)
+            self._f.flush()
 
     def write(self, row: dict) -> None:
         self.write_many([row])
 
     def write_many(self, rows: list[dict]) -> None:
         """Several rows (one step's), flushed once."""
-        self._w.writerows([_cell(r.get(c)) for c in self.columns] for r in rows)
-        self._f.flush()
+        if self._f is not None:
+            self._w.writerows([_cell(r.get(c)) for c in self.columns] for r in rows)
+            self._f.flush()
         self.rows += len(rows)
 
     def close(self) -> None:
-        if not self._f.closed:
+        if self._f is not None and not self._f.closed:
             self._f.close()
 
 
@@ -81,13 +85,14 @@ class VideoOut:
     def __init__(self, path: Path, fps: float):
         self.path = Path(path)
         self.fps = float(fps)
-        self._w = None
+        self._w: cv2.VideoWriter | None = None
         self.frames = 0
 
     def write(self, bgr: np.ndarray) -> None:
         if self._w is None:
             h, w = bgr.shape[:2]
-            self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+            fourcc = cv2.VideoWriter.fourcc(*"mp4v")
+            self._w = cv2.VideoWriter(str(self.path), fourcc, self.fps, (w, h))
             if not self._w.isOpened():
                 raise OSError(f"cannot open video writer for {self.path}")
         self._w.write(bgr)
