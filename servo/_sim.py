@@ -49,12 +49,12 @@ from ._errors import ServoError, SingularInteraction
 from ._features import FeatureSet, Hybrid25DFeature, MomentFeature, PoseFeature
 from ._laws import IBVS, PBVS, AdaptiveGain, Hybrid25D
 from ._robots import FreeCamera, camera_jacobian
-from ._sim_more import MORE_KINDS, MORE_NEED, more_features, more_options, simulate_luminance
+from ._sim_more import SIM_KINDS
 from .kinds import DOTS, LINES, Depth
 
 __all__ = ["SimConfig", "SimResult", "load_sim_config", "simulate", "FEATURE_KINDS"]
 
-FEATURE_KINDS = ("points", "lines", "moments", "pbvs", "hybrid") + MORE_KINDS
+FEATURE_KINDS = ("points", "lines", "moments", "pbvs", "hybrid") + tuple(SIM_KINDS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -280,7 +280,14 @@ def load_sim_config(source) -> SimConfig:
     pts = np.asarray(tgt["points"], dtype=float) if isinstance(tgt["points"], list) else None
     if pts is None or pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 1 or not np.all(np.isfinite(pts)):
         raise _bad("target.points", "a list of [x, y, z] (metres)", tgt["points"])
-    need = {"points": 3, "lines": 3, "moments": 3, "pbvs": 4, "hybrid": 4, **MORE_NEED}[features]
+    need = {
+        "points": 3,
+        "lines": 3,
+        "moments": 3,
+        "pbvs": 4,
+        "hybrid": 4,
+        **{k.name: k.need for k in SIM_KINDS.values()},
+    }[features]
     if len(pts) < need:
         raise _bad("target.points", f">= {need} points for features = {features!r}", tgt["points"])
     if features in ("lines", "moments", "hybrid", "pbvs") and len(pts) >= 3:
@@ -288,7 +295,9 @@ def load_sim_config(source) -> SimConfig:
         sv = np.linalg.svd(pts - c, compute_uv=False)
         if sv[-1] > 1e-9 * max(sv[0], 1e-12) and features in ("lines", "moments", "hybrid"):
             raise _bad("target.points", f"coplanar points for features = {features!r}", tgt["points"])
-    extra = more_options(doc, tgt, pts, features, path.parent if isinstance(source, (str, Path)) else None)
+    sk = SIM_KINDS.get(features)
+    base = path.parent if isinstance(source, (str, Path)) else None
+    extra = sk.options(doc, tgt, pts, base) if sk is not None else {}
     unicycle = None
     if robot == "unicycle":
         mnt = doc.get("mount", {})
@@ -409,8 +418,9 @@ class _Measurer:
         xy = self.assumed.pixel_to_normalized(uv)
         cTw_true = inv_T(wTc)
         kind = cfg.features
-        if kind in MORE_KINDS:
-            return more_features(self, wTc, noisy)
+        sk = SIM_KINDS.get(kind)
+        if sk is not None and sk.features is not None:
+            return sk.features(self, wTc, noisy)
         const = None if cfg.depth == "true" else float(cfg.depth)
         if kind == "points":
             # THE Measurement -> FeatureSet builder of the pipeline's point kinds
@@ -468,9 +478,9 @@ def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:
     _, uv, _ = meas.pixels(goal_wTc, noisy=False)
     if cfg.features in ("pbvs", "hybrid"):
         meas.goal_cTt = meas.pose_cTt(goal_wTc, uv)
-    if cfg.features == "depth":
-        cTt = meas.pose_cTt(goal_wTc, uv)
-        meas.goal_depths = cfg.points_w @ cTt[2, :3] + cTt[2, 3]
+    sk = SIM_KINDS.get(cfg.features)
+    if sk is not None and sk.goal is not None:
+        sk.goal(meas, goal_wTc, uv)
     if cfg.features == "moments":
         xy = meas.assumed.pixel_to_normalized(uv)
         a_star = MomentFeature.from_polygon(xy, (0.0, 0.0, 1.0), ("a",)).value()[0]
@@ -498,8 +508,9 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     the camera retreats too far (``"retreat"``), L̂ is singular (``"singular"``) or after
     ``max_steps`` (``"max_steps"``).
     """
-    if cfg.features == "luminance":
-        return simulate_luminance(cfg, record)
+    sk = SIM_KINDS.get(cfg.features)
+    if sk is not None and sk.loop is not None:
+        return sk.loop(cfg, record)
     rng = np.random.default_rng(cfg.seed)
     meas = _Measurer(cfg, rng)
     uni = cfg.unicycle

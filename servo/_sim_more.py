@@ -27,6 +27,8 @@ error, then the feature), from the configuration's ``[target] points`` (world, m
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -53,11 +55,8 @@ from ._luminance import (
     warp_texture,
 )
 
-__all__ = ["MORE_KINDS", "more_options", "more_features", "simulate_luminance", "fit_conic"]
+__all__ = ["SIM_KINDS", "SimKind", "simulate_luminance", "fit_conic"]
 
-MORE_KINDS = ("ellipse", "segments", "polar", "vanishing", "points3d", "depth", "luminance")
-#: fewest target points per kind
-MORE_NEED = {"ellipse": 3, "segments": 2, "polar": 1, "vanishing": 4, "points3d": 3, "depth": 4, "luminance": 4}
 ELLIPSE_SAMPLES = 64  # boundary points of the simulated ellipse measurement (any >= 5 fits exactly without noise)
 
 
@@ -74,85 +73,93 @@ def fit_conic(xy) -> np.ndarray:
     return np.array([[a, b / 2, d / 2], [b / 2, c, e / 2], [d / 2, e / 2, f]])
 
 
-def more_options(doc: dict, tgt: dict, pts: np.ndarray, features: str, base: Path | None) -> dict:
-    """Validate the extra keys of the new kinds; returns what the measurement needs."""
-    out: dict = {}
-    if features not in MORE_KINDS:
-        return out
+def _check_coplanar(tgt, pts, name):
     c = pts.mean(axis=0)
-    _, sv, Vt = np.linalg.svd(pts - c)
-    coplanar = len(pts) >= 3 and sv[-1] <= 1e-9 * max(sv[0], 1e-12)
-    if features in ("ellipse", "luminance") and not coplanar:
-        raise _bad("target.points", f"coplanar points for features = {features!r}", tgt["points"])
-    if features == "ellipse":
-        r = tgt.get("radius", float(np.mean(np.linalg.norm(pts - c, axis=1))))
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not r > 0:
-            raise _bad("target.radius", "a number > 0 (metres)", r)
-        out.update(circle_centre=c, circle_normal=Vt[-1], radius=float(r))
-    if features == "segments":
-        form = doc.get("segment_form", "raw")
-        if form not in ("raw", "normalized"):
-            raise _bad("segment_form", "'raw' or 'normalized'", form)
-        out["normalized"] = form == "normalized"
-    if features == "vanishing":
-        d1, d2 = pts[1] - pts[0], pts[3] - pts[2]
-        if np.linalg.norm(np.cross(d1, d2)) > 1e-9 * np.linalg.norm(d1) * np.linalg.norm(d2):
-            raise _bad(
-                "target.points", "points 0-1 and 2-3 on two parallel lines for features = 'vanishing'", tgt["points"]
-            )
-        out["direction_w"] = d1 / np.linalg.norm(d1)
-    if features == "luminance":
-        if len(pts) != 4:
-            raise _bad("target.points", "the 4 corners TL, TR, BR, BL of the textured target", tgt["points"])
-        name = tgt.get("texture")
-        if not isinstance(name, str):
-            raise _bad("target.texture", "an image file name", name)
-        here = Path(__file__).resolve().parents[1] / "scenes" / "assets"
-        cands = ([base / name] if base is not None else []) + [Path(name), here / name]
-        path = next((p for p in cands if p.is_file()), None)
-        img = None if path is None else cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise _bad("target.texture", "a readable image (next to the config or among the scene assets)", name)
-        lum = doc.get("luminance", {})
-        if not isinstance(lum, dict):
-            raise _bad("luminance", "a table", lum)
-        unknown = sorted(set(lum) - {"sigmas_px", "step_px", "roi_margin_px", "gain", "mu0", "L_from", "stop_rms"})
-        if unknown:
-            raise ValueError(f"config key 'luminance.{unknown[0]}': unknown key")
-        sig = lum.get("sigmas_px", [24.0, 12.0, 6.0, 3.0, 1.0])
-        if not isinstance(sig, list) or not sig or not all(isinstance(v, (int, float)) and v >= 0 for v in sig):
-            raise _bad("luminance.sigmas_px", "a non-empty list of blur sigmas >= 0 [px], coarse first", sig)
-        step = lum.get("step_px", 4)
-        margin = lum.get("roi_margin_px", 4)
-        for key, v in (("step_px", step), ("roi_margin_px", margin)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "step_px" else 0):
-                raise _bad(f"luminance.{key}", "an integer >= 1" if key == "step_px" else "an integer >= 0", v)
-        try:
-            law = PhotometricLaw(
-                gain=float(lum.get("gain", 1.0)),
-                mu0=float(lum.get("mu0", 0.1)),
-                L_from=str(lum.get("L_from", "mean")),
-                sigmas_px=tuple(float(v) for v in sig),
-            )
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"config key 'luminance': {exc}") from None
-        stop_rms = lum.get("stop_rms", 0.05)
-        if isinstance(stop_rms, bool) or not isinstance(stop_rms, (int, float)) or not stop_rms > 0:
-            raise _bad("luminance.stop_rms", "a number > 0 [grey levels]", stop_rms)
-        if doc.get("noise_px", 0.0) != 0.0:
-            raise _bad(
-                "noise_px", "0 for features = 'luminance' (pixel-position noise does not apply)", doc["noise_px"]
-            )
-        tl, tr, bl = pts[0], pts[1], pts[3]
-        out.update(
-            texture=img.astype(np.float64),
-            law=law,
-            step_px=step,
-            roi_margin_px=margin,
-            stop_rms=float(stop_rms),
-            size_m=(float(np.linalg.norm(tr - tl)), float(np.linalg.norm(bl - tl))),
+    sv = np.linalg.svd(pts - c, compute_uv=False)
+    if not (len(pts) >= 3 and sv[-1] <= 1e-9 * max(sv[0], 1e-12)):
+        raise _bad("target.points", f"coplanar points for features = {name!r}", tgt["points"])
+
+
+def _no_options(doc, tgt, pts, base) -> dict:
+    return {}
+
+
+def _ellipse_options(doc, tgt, pts, base) -> dict:
+    _check_coplanar(tgt, pts, "ellipse")
+    c = pts.mean(axis=0)
+    Vt = np.linalg.svd(pts - c)[2]
+    r = tgt.get("radius", float(np.mean(np.linalg.norm(pts - c, axis=1))))
+    if isinstance(r, bool) or not isinstance(r, (int, float)) or not r > 0:
+        raise _bad("target.radius", "a number > 0 (metres)", r)
+    return {"circle_centre": c, "circle_normal": Vt[-1], "radius": float(r)}
+
+
+def _segments_options(doc, tgt, pts, base) -> dict:
+    form = doc.get("segment_form", "raw")
+    if form not in ("raw", "normalized"):
+        raise _bad("segment_form", "'raw' or 'normalized'", form)
+    return {"normalized": form == "normalized"}
+
+
+def _vanishing_options(doc, tgt, pts, base) -> dict:
+    d1, d2 = pts[1] - pts[0], pts[3] - pts[2]
+    if np.linalg.norm(np.cross(d1, d2)) > 1e-9 * np.linalg.norm(d1) * np.linalg.norm(d2):
+        raise _bad(
+            "target.points", "points 0-1 and 2-3 on two parallel lines for features = 'vanishing'", tgt["points"]
         )
-    return out
+    return {"direction_w": d1 / np.linalg.norm(d1)}
+
+
+def _luminance_options(doc, tgt, pts, base) -> dict:
+    _check_coplanar(tgt, pts, "luminance")
+    if len(pts) != 4:
+        raise _bad("target.points", "the 4 corners TL, TR, BR, BL of the textured target", tgt["points"])
+    name = tgt.get("texture")
+    if not isinstance(name, str):
+        raise _bad("target.texture", "an image file name", name)
+    here = Path(__file__).resolve().parents[1] / "scenes" / "assets"
+    cands = ([base / name] if base is not None else []) + [Path(name), here / name]
+    path = next((p for p in cands if p.is_file()), None)
+    img = None if path is None else cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise _bad("target.texture", "a readable image (next to the config or among the scene assets)", name)
+    lum = doc.get("luminance", {})
+    if not isinstance(lum, dict):
+        raise _bad("luminance", "a table", lum)
+    unknown = sorted(set(lum) - {"sigmas_px", "step_px", "roi_margin_px", "gain", "mu0", "L_from", "stop_rms"})
+    if unknown:
+        raise ValueError(f"config key 'luminance.{unknown[0]}': unknown key")
+    sig = lum.get("sigmas_px", [24.0, 12.0, 6.0, 3.0, 1.0])
+    if not isinstance(sig, list) or not sig or not all(isinstance(v, (int, float)) and v >= 0 for v in sig):
+        raise _bad("luminance.sigmas_px", "a non-empty list of blur sigmas >= 0 [px], coarse first", sig)
+    step = lum.get("step_px", 4)
+    margin = lum.get("roi_margin_px", 4)
+    for key, v in (("step_px", step), ("roi_margin_px", margin)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "step_px" else 0):
+            raise _bad(f"luminance.{key}", "an integer >= 1" if key == "step_px" else "an integer >= 0", v)
+    try:
+        law = PhotometricLaw(
+            gain=float(lum.get("gain", 1.0)),
+            mu0=float(lum.get("mu0", 0.1)),
+            L_from=str(lum.get("L_from", "mean")),
+            sigmas_px=tuple(float(v) for v in sig),
+        )
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"config key 'luminance': {exc}") from None
+    stop_rms = lum.get("stop_rms", 0.05)
+    if isinstance(stop_rms, bool) or not isinstance(stop_rms, (int, float)) or not stop_rms > 0:
+        raise _bad("luminance.stop_rms", "a number > 0 [grey levels]", stop_rms)
+    if doc.get("noise_px", 0.0) != 0.0:
+        raise _bad("noise_px", "0 for features = 'luminance' (pixel-position noise does not apply)", doc["noise_px"])
+    tl, tr, bl = pts[0], pts[1], pts[3]
+    return {
+        "texture": img.astype(np.float64),
+        "law": law,
+        "step_px": step,
+        "roi_margin_px": margin,
+        "stop_rms": float(stop_rms),
+        "size_m": (float(np.linalg.norm(tr - tl)), float(np.linalg.norm(bl - tl))),
+    }
 
 
 def _plane_c(meas, wTc, const):
@@ -164,62 +171,104 @@ def _plane_c(meas, wTc, const):
     return n_c, float(n_c @ (cTw[:3, :3] @ meas.centroid_w + cTw[:3, 3]))
 
 
-def more_features(meas, wTc, noisy: bool) -> FeatureSet:
-    """The FeatureSet of a new kind at the camera pose ``wTc``; ``meas`` is the simulator's
-    measurer (``_sim._Measurer``: intrinsics believed, noise, PnP, goal quantities)."""
+def _const_depth(cfg):
+    return None if cfg.depth == "true" else float(cfg.depth)
+
+
+def _ellipse_features(meas, wTc, noisy: bool) -> FeatureSet:
     cfg, opt = meas.cfg, meas.cfg.extra
-    kind = cfg.features
-    const = None if cfg.depth == "true" else float(cfg.depth)
-    P_c, uv, Ztrue = meas.pixels(wTc, noisy)
-    xy = meas.assumed.pixel_to_normalized(uv)
-    if kind == "ellipse":
-        cTw = inv_T(wTc)
-        a = np.linspace(0.0, 2.0 * math.pi, ELLIPSE_SAMPLES, endpoint=False)
-        n = opt["circle_normal"]
-        e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(n, e1)
-        B_w = opt["circle_centre"] + opt["radius"] * (np.outer(np.cos(a), e1) + np.outer(np.sin(a), e2))
-        uvb, _ = cfg.camera.project(B_w @ cTw[:3, :3].T + cTw[:3, 3])
-        if noisy and cfg.noise_px > 0:
-            uvb = uvb + meas.rng.normal(0.0, cfg.noise_px, uvb.shape)
-        n_c, d = _plane_c(meas, wTc, const)
-        xg, yg, n20, n11, n02 = ellipse_from_conic(fit_conic(meas.assumed.pixel_to_normalized(uvb)))
-        return FeatureSet((EllipseFeature(xg, yg, n20, n11, n02, *plane_inverse_depth(np.append(n_c, -d))),))
-    if kind in ("segments", "polar"):
-        Z = Ztrue if const is None else np.full(len(xy), const)
-        if kind == "polar":
-            return FeatureSet(tuple(PolarPointFeature.from_xy(x, y, z) for (x, y), z in zip(xy, Z)))
-        N = len(xy)
-        pairs = [(0, 1)] if N == 2 else [(i, (i + 1) % N) for i in range(N)]
-        return FeatureSet(
-            tuple(
-                SegmentFeature(
-                    float(xy[i, 0]),
-                    float(xy[i, 1]),
-                    float(Z[i]),
-                    float(xy[j, 0]),
-                    float(xy[j, 1]),
-                    float(Z[j]),
-                    opt["normalized"],
-                )
-                for i, j in pairs
+    cTw = inv_T(wTc)
+    a = np.linspace(0.0, 2.0 * math.pi, ELLIPSE_SAMPLES, endpoint=False)
+    n = opt["circle_normal"]
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    B_w = opt["circle_centre"] + opt["radius"] * (np.outer(np.cos(a), e1) + np.outer(np.sin(a), e2))
+    uvb, _ = cfg.camera.project(B_w @ cTw[:3, :3].T + cTw[:3, 3])
+    if noisy and cfg.noise_px > 0:
+        uvb = uvb + meas.rng.normal(0.0, cfg.noise_px, uvb.shape)
+    n_c, d = _plane_c(meas, wTc, _const_depth(cfg))
+    xg, yg, n20, n11, n02 = ellipse_from_conic(fit_conic(meas.assumed.pixel_to_normalized(uvb)))
+    return FeatureSet((EllipseFeature(xg, yg, n20, n11, n02, *plane_inverse_depth(np.append(n_c, -d))),))
+
+
+def _image_points(meas, wTc, noisy):
+    """Normalized points (N, 2) as measured, and their depths (N,) (true or the constant)."""
+    _, uv, Ztrue = meas.pixels(wTc, noisy)
+    const = _const_depth(meas.cfg)
+    return meas.assumed.pixel_to_normalized(uv), (Ztrue if const is None else np.full(len(uv), const)), uv
+
+
+def _segments_features(meas, wTc, noisy: bool) -> FeatureSet:
+    xy, Z, _ = _image_points(meas, wTc, noisy)
+    N = len(xy)
+    pairs = [(0, 1)] if N == 2 else [(i, (i + 1) % N) for i in range(N)]
+    norm = meas.cfg.extra["normalized"]
+    return FeatureSet(
+        tuple(
+            SegmentFeature(
+                float(xy[i, 0]), float(xy[i, 1]), float(Z[i]), float(xy[j, 0]), float(xy[j, 1]), float(Z[j]), norm
             )
+            for i, j in pairs
         )
-    if kind == "vanishing":
-        h = np.column_stack([xy, np.ones(len(xy))])
-        l1, l2 = _rho_theta(np.cross(h[0], h[1])), _rho_theta(np.cross(h[2], h[3]))
-        return FeatureSet((VanishingPointFeature.from_lines(l1, l2),))
+    )
+
+
+def _polar_features(meas, wTc, noisy: bool) -> FeatureSet:
+    xy, Z, _ = _image_points(meas, wTc, noisy)
+    return FeatureSet(tuple(PolarPointFeature.from_xy(x, y, z) for (x, y), z in zip(xy, Z)))
+
+
+def _vanishing_features(meas, wTc, noisy: bool) -> FeatureSet:
+    xy, _, _ = _image_points(meas, wTc, noisy)
+    h = np.column_stack([xy, np.ones(len(xy))])
+    l1, l2 = _rho_theta(np.cross(h[0], h[1])), _rho_theta(np.cross(h[2], h[3]))
+    return FeatureSet((VanishingPointFeature.from_lines(l1, l2),))
+
+
+def _estimated_points(meas, wTc, uv):
     cTt = meas.pose_cTt(wTc, uv)
-    P_est = meas.cfg.points_w @ cTt[:3, :3].T + cTt[:3, 3]
-    if kind == "points3d":
-        return FeatureSet(tuple(Point3DFeature.from_camera_point(P) for P in P_est))
-    # depth: image points + log(Z/Z*) from the pose estimate
+    return meas.cfg.points_w @ cTt[:3, :3].T + cTt[:3, 3]
+
+
+def _points3d_features(meas, wTc, noisy: bool) -> FeatureSet:
+    _, _, uv = _image_points(meas, wTc, noisy)
+    return FeatureSet(tuple(Point3DFeature.from_camera_point(P) for P in _estimated_points(meas, wTc, uv)))
+
+
+def _depth_features(meas, wTc, noisy: bool) -> FeatureSet:
+    """Image points + log(Z/Z*) from the pose estimate."""
+    xy, Z, uv = _image_points(meas, wTc, noisy)
+    P_est = _estimated_points(meas, wTc, uv)
+    if _const_depth(meas.cfg) is None:
+        Z = P_est[:, 2]
     Zs = meas.goal_depths if meas.goal_depths is not None else P_est[:, 2]
-    Z = P_est[:, 2] if const is None else np.full(len(xy), const)
     feats: list = [PointFeature(float(x), float(y), float(z)) for (x, y), z in zip(xy, Z)]
     feats += [DepthFeature(float(x), float(y), float(z), float(zs)) for (x, y), z, zs in zip(xy, P_est[:, 2], Zs)]
     return FeatureSet(tuple(feats))
+
+
+def _depth_goal(meas, goal_wTc, uv) -> None:
+    cTt = meas.pose_cTt(goal_wTc, uv)
+    meas.goal_depths = meas.cfg.points_w @ cTt[2, :3] + cTt[2, 3]
+
+
+@dataclass(frozen=True)
+class SimKind:
+    """A feature name of the simulator: what it needs and how it measures.
+
+    ``need``: fewest target points; ``options(doc, target, points, base_dir) -> dict`` checks
+    its keys (``SimConfig.extra``); ``features(measurer, wTc, noisy) -> FeatureSet``;
+    ``goal(measurer, goal_wTc, uv)``: what the desired features need first (Z*); ``loop``:
+    a loop of its own (``loop(cfg, record) -> SimResult``) instead of the IBVS one.
+    """
+
+    name: str
+    need: int
+    options: Callable = _no_options
+    features: Callable | None = None
+    goal: Callable | None = None
+    loop: Callable | None = None
 
 
 def _rho_theta(l_h) -> tuple[float, float]:
@@ -332,3 +381,18 @@ def simulate_luminance(cfg, record: bool = True):
         max_wheel_speed=0.0,
         points_always_in_view=in_view,
     )
+
+
+#: the simulator's names beyond points, lines, moments, pbvs and hybrid (shared/CLI.md)
+SIM_KINDS: dict[str, SimKind] = {
+    k.name: k
+    for k in (
+        SimKind("ellipse", 3, _ellipse_options, _ellipse_features),
+        SimKind("segments", 2, _segments_options, _segments_features),
+        SimKind("polar", 1, features=_polar_features),
+        SimKind("vanishing", 4, _vanishing_options, _vanishing_features),
+        SimKind("points3d", 3, features=_points3d_features),
+        SimKind("depth", 4, features=_depth_features, goal=_depth_goal),
+        SimKind("luminance", 4, _luminance_options, loop=simulate_luminance),
+    )
+}
