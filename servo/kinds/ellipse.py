@@ -14,7 +14,7 @@ from vservo.vision import Measurement
 
 from .._features import FeatureSet, plane_inverse_depth
 from .._features_more import EllipseFeature
-from ._base import Depth, KindDefaults
+from ._base import Depth
 from .regions import Regions
 
 __all__ = ["ELLIPSE", "Ellipse"]
@@ -29,22 +29,8 @@ class Ellipse(Regions):
     scene_targets = ("region",)
     measurement_kind = "regions"
     has_points = False
-    defaults = KindDefaults(
-        # the centroid of a disk's ellipse is ~0.02 px accurate on renders (tests/vision): 0.3 px
-        # RMS (the centroid, as for regions) is reached and held
-        stop_px=0.3,
-        # one ellipse gives five features: enough for the 2 DOF of a unicycle
-        min_features=1,
-        # an ellipse cut by the border has wrong moments: steer it back in first
-        border_px=15.0,
-        # the ellipse's interaction matrix needs the disk's plane, known at the desired pose
-        # only (from the scene or the model): L̂ = L(s*)
-        L_from="desired",
-        L_choices=("desired",),
-        # no 3D points: no pose (PBVS, 2½D need one)
-        schemes=("ibvs",),
-        reference_min=1,
-    )
+    # defaults: those of regions (same segmentation, same centroid accuracy, the desired plane only)
+    defaults = Regions.defaults
 
     def features(self, meas: Measurement, depth: Depth, valid=None, weights=None, camera=None) -> FeatureSet:
         v = meas.valid if valid is None else valid

@@ -23,7 +23,8 @@ from vservo.vision import Camera, Measurement, as_gray, inv_T
 
 from .._features import FeatureSet, plane_inverse_depth
 from .._luminance import luminance_feature, roi_pixels
-from ._base import Depth, FeatureKind, FeatureModel, KindDefaults, Reference, SceneTie
+from ._base import Depth, FeatureKind, KindDefaults, Reference, SceneTie
+from .lines import Lines
 
 __all__ = ["LUMINANCE", "Luminance"]
 
@@ -100,10 +101,8 @@ class Luminance(FeatureKind):
         )
         return meas, None
 
-    def default_model(self, model: FeatureModel, K: int) -> FeatureModel:
-        if model.planes_cd is None:  # no geometry: a fronto-parallel plane at Z_default
-            return replace(model, planes_cd=np.tile([0.0, 0.0, 1.0, -model.Z_default], (K, 1)))
-        return model
+    #: no geometry: a fronto-parallel plane at Z_default (as for lines and regions)
+    default_model = Lines.default_model
 
     def measure(self, image, camera: Camera, reference: Reference, previous: Measurement | None, t: float):
         rm = reference.measurement

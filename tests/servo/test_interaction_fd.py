@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from tests.servo._fd import EPS, assert_rel, fd_jacobian, to_cam
 from vservo.control import CameraMount, DiffDrive, mount_pose
 from vservo.servo import (
     MOMENT_COMPONENTS,
@@ -25,35 +26,9 @@ from vservo.servo import (
     camera_jacobian,
     plane_inverse_depth,
 )
-from vservo.vision import exp_twist, inv_T, line_from_points, log_T, make_T, thetau_to_R, wrap_angle
+from vservo.vision import inv_T, line_from_points, log_T, make_T, thetau_to_R
 
-EPS = 1e-6
-REL = 1e-6
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
-
-
-def fd_jacobian(fun, wTc, angle_rows=(), eps=EPS):
-    """Central differences (K, 6) of ``fun(wTc)`` under body motions of the camera."""
-    cols = []
-    for i in range(6):
-        d = np.zeros(6)
-        d[i] = eps
-        sp, sm = fun(wTc @ exp_twist(d)), fun(wTc @ exp_twist(-d))
-        diff = sp - sm
-        for r in angle_rows:
-            diff[r] = wrap_angle(diff[r])
-        cols.append(diff / (2 * eps))
-    return np.array(cols).T
-
-
-def assert_rel(L, L_fd, rel=REL):
-    err = np.max(np.abs(L - L_fd)) / max(1.0, np.max(np.abs(L_fd)))
-    assert err <= rel, f"relative error {err:.3g} > {rel}\nL=\n{L}\nfd=\n{L_fd}"
-
-
-def to_cam(wTc, P_w):
-    cTw = inv_T(wTc)
-    return np.asarray(P_w) @ cTw[:3, :3].T + cTw[:3, 3]
 
 
 small = st.floats(-0.4, 0.4)
