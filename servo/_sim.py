@@ -25,6 +25,10 @@ Extra keys (all optional):
   in feature space, the pose error is reported as is.
 - ``[unicycle]``: ``wheel_radius``, ``wheel_base`` [m], ``max_wheel_speed`` [rad/s], ``pan``
   (bool), ``max_pan_rate`` [rad/s].
+- ``features = "ellipse" | "segments" | "polar" | "vanishing" | "points3d" | "depth" |
+  "luminance"``: see :mod:`._sim_more` (``target.radius``, ``segment_form``,
+  ``target.texture`` and the ``[luminance]`` table). For ``luminance``, ``final_error_norm`` is
+  the RMS intensity error [grey levels] and ``stop_error`` is replaced by ``luminance.stop_rms``.
 """
 
 from __future__ import annotations
@@ -55,11 +59,12 @@ from ._errors import ServoError, SingularInteraction
 from ._features import FeatureSet, Hybrid25DFeature, MomentFeature, PoseFeature
 from ._laws import IBVS, PBVS, AdaptiveGain, Hybrid25D
 from ._robots import FreeCamera, camera_jacobian
+from ._sim_more import SIM_KINDS
 from .kinds import DOTS, LINES, Depth
 
 __all__ = ["SimConfig", "SimResult", "load_sim_config", "simulate", "FEATURE_KINDS"]
 
-FEATURE_KINDS = ("points", "lines", "moments", "pbvs", "hybrid")
+FEATURE_KINDS = ("points", "lines", "moments", "pbvs", "hybrid") + tuple(SIM_KINDS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +94,7 @@ class SimConfig:
     stop_on_lost: bool = True
     retreat_factor: float = 10.0
     unicycle: DiffDrive | None = None
+    extra: dict | None = None  # what the kinds of _sim_more need (circle, texture, law, ...)
 
 
 @dataclass(frozen=True, eq=False)
@@ -227,6 +233,8 @@ def load_sim_config(source) -> SimConfig:
         "retreat_factor",
         "mount",
         "unicycle",
+        "segment_form",
+        "luminance",
     }
     unknown = sorted(set(doc) - known)
     if unknown:
@@ -282,7 +290,14 @@ def load_sim_config(source) -> SimConfig:
     pts = np.asarray(tgt["points"], dtype=float) if isinstance(tgt["points"], list) else None
     if pts is None or pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 1 or not np.all(np.isfinite(pts)):
         raise _bad("target.points", "a list of [x, y, z] (metres)", tgt["points"])
-    need = {"points": 3, "lines": 3, "moments": 3, "pbvs": 4, "hybrid": 4}[features]
+    need = {
+        "points": 3,
+        "lines": 3,
+        "moments": 3,
+        "pbvs": 4,
+        "hybrid": 4,
+        **{k.name: k.need for k in SIM_KINDS.values()},
+    }[features]
     if len(pts) < need:
         raise _bad("target.points", f">= {need} points for features = {features!r}", tgt["points"])
     if features in ("lines", "moments", "hybrid", "pbvs") and len(pts) >= 3:
@@ -290,6 +305,9 @@ def load_sim_config(source) -> SimConfig:
         sv = np.linalg.svd(pts - c, compute_uv=False)
         if sv[-1] > 1e-9 * max(sv[0], 1e-12) and features in ("lines", "moments", "hybrid"):
             raise _bad("target.points", f"coplanar points for features = {features!r}", tgt["points"])
+    sk = SIM_KINDS.get(features)
+    base = path.parent if isinstance(source, (str, Path)) else None
+    extra = sk.options(doc, tgt, pts, base) if sk is not None else {}
     unicycle = None
     if robot == "unicycle":
         mnt = doc.get("mount", {})
@@ -353,6 +371,7 @@ def load_sim_config(source) -> SimConfig:
         stop_on_lost=sol,
         retreat_factor=_num(doc, "retreat_factor", 10.0, positive=True),
         unicycle=unicycle,
+        extra=extra,
     )
 
 
@@ -380,6 +399,7 @@ class _Measurer:
         self.goal_cTt: np.ndarray | None = None
         self.goal_moments: tuple[float, float] = (1.0, 1.0)
         self._last_cTw: np.ndarray | None = None
+        self.goal_depths: np.ndarray | None = None  # Z* per point (features = "depth")
 
     def pixels(self, wTc, noisy: bool):
         P_c = (self.cfg.points_w - wTc[:3, 3]) @ wTc[:3, :3]
@@ -417,6 +437,9 @@ class _Measurer:
         xy = self.assumed.pixel_to_normalized(uv)
         cTw_true = inv_T(wTc)
         kind = cfg.features
+        sk = SIM_KINDS.get(kind)
+        if sk is not None and sk.features is not None:
+            return sk.features(self, wTc, noisy)
         const = None if cfg.depth == "true" else float(cfg.depth)
         if kind == "points":
             # THE Measurement -> FeatureSet builder of the pipeline's point kinds
@@ -475,6 +498,9 @@ def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:
     if cfg.features in ("pbvs", "hybrid"):
         meas.goal_cTt = meas.pose_cTt(goal_wTc, uv)
         meas._last_cTw = None  # the goal's pose is no prior for the start's
+    sk = SIM_KINDS.get(cfg.features)
+    if sk is not None and sk.goal is not None:
+        sk.goal(meas, goal_wTc, uv)
     if cfg.features == "moments":
         xy = meas.assumed.pixel_to_normalized(uv)
         a_star = MomentFeature.from_polygon(xy, (0.0, 0.0, 1.0), ("a",)).value()[0]
@@ -502,6 +528,9 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     the camera retreats too far (``"retreat"``), L̂ is singular (``"singular"``) or after
     ``max_steps`` (``"max_steps"``).
     """
+    sk = SIM_KINDS.get(cfg.features)
+    if sk is not None and sk.loop is not None:
+        return sk.loop(cfg, record)
     rng = np.random.default_rng(cfg.seed)
     meas = _Measurer(cfg, rng)
     uni = cfg.unicycle
@@ -519,7 +548,7 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
         meas_features = lambda T: meas.features(T, True, meas.goal_moments)  # noqa: E731
     else:
         meas_features = lambda T: meas.features(T, True)  # noqa: E731
-    Law = {"points": IBVS, "lines": IBVS, "moments": IBVS, "pbvs": PBVS, "hybrid": Hybrid25D}[cfg.features]
+    Law = {"pbvs": PBVS, "hybrid": Hybrid25D}.get(cfg.features, IBVS)
     L_from: Any = cfg.interaction  # one of L_CHOICES, checked at load
     law = Law(gain=cfg.gain, L_from=L_from, stop_error=cfg.stop_error, mu=cfg.mu, warn_margin=False)
     d_ref = max(

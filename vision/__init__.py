@@ -14,6 +14,7 @@ from ._calibrate import (
 )
 from ._camera import CalibrationError, Camera, load_camera, save_camera
 from ._dots import DotSet, circle_centre, detect_dots, ellipse_conic
+from ._ellipse import EllipseMeasure, ellipse_of_region, measure_ellipse
 from ._frames import (
     BAG_SUFFIXES,
     IMAGE_SUFFIXES,
@@ -99,6 +100,7 @@ from ._registration import (
     register_points,
 )
 from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids, tag_families_in
+from ._vanishing import line_intersections, segments_from_corners, vanishing_point
 
 __all__ = [
     "BAG_SUFFIXES",
@@ -198,4 +200,11 @@ __all__ = [
     "HomographySolution",
     "estimate_homography",
     "decompose_homography",
+    # ellipse, vanishing points, line intersections (issue 14)
+    "EllipseMeasure",
+    "ellipse_of_region",
+    "measure_ellipse",
+    "vanishing_point",
+    "line_intersections",
+    "segments_from_corners",
 ]
