@@ -51,6 +51,18 @@ if TYPE_CHECKING:
         polygon_moments,
         thetau_interaction,
     )
+    from ._features_more import (
+        DepthFeature,
+        EllipseFeature,
+        Point3DFeature,
+        PolarPointFeature,
+        SegmentFeature,
+        VanishingPointFeature,
+        circle_conic,
+        ellipse_from_conic,
+        ellipse_moments,
+        vanishing_point_of_lines,
+    )
     from ._laws import (
         IBVS,
         PBVS,
@@ -64,8 +76,29 @@ if TYPE_CHECKING:
         robot_pose_error,
         stability_margin,
     )
+    from ._luminance import (
+        LuminanceFeature,
+        PhotometricLaw,
+        PhotometricState,
+        image_gradients,
+        luminance_feature,
+        roi_pixels,
+        texture_homography,
+        warp_texture,
+    )
     from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
     from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
+    from ._tasks import (
+        RedundantLaw,
+        TaskStep,
+        joint_limit_task,
+        large_projection_operator,
+        null_space_projector,
+        prioritized,
+        switching_weight,
+        visibility_task,
+        wheel_speed_task,
+    )
 
 __getattr__, __dir__ = attach(__name__, __file__)
 
@@ -89,6 +122,24 @@ __all__ = [
     "polygon_moments",
     "point_set_moments",
     "plane_inverse_depth",
+    "EllipseFeature",
+    "SegmentFeature",
+    "PolarPointFeature",
+    "VanishingPointFeature",
+    "Point3DFeature",
+    "DepthFeature",
+    "circle_conic",
+    "ellipse_from_conic",
+    "ellipse_moments",
+    "vanishing_point_of_lines",
+    "LuminanceFeature",
+    "luminance_feature",
+    "image_gradients",
+    "roi_pixels",
+    "texture_homography",
+    "warp_texture",
+    "PhotometricLaw",
+    "PhotometricState",
     # estimation
     "L_CHOICES",
     "broyden_update",
@@ -108,6 +159,16 @@ __all__ = [
     "continuous_start",
     "robot_pose_error",
     "FastPointIBVS",
+    # tasks
+    "RedundantLaw",
+    "TaskStep",
+    "null_space_projector",
+    "large_projection_operator",
+    "switching_weight",
+    "prioritized",
+    "joint_limit_task",
+    "wheel_speed_task",
+    "visibility_task",
     # robots
     "FreeCamera",
     "camera_jacobian",

@@ -10,8 +10,18 @@ from ._lazy import attach
 # The public names, one list: imported for type checkers here, and on first use at run time
 # (PEP 562 __getattr__ below), so importing the package loads no submodule yet.
 if TYPE_CHECKING:
+    from ._calibrate import (
+        CHARUCO_DICTS,
+        BoardSpec,
+        CalibrationFailed,
+        CalibrationResult,
+        calibrate_views,
+        detect_board,
+        parse_board,
+    )
     from ._camera import CalibrationError, Camera, load_camera, save_camera
     from ._dots import DotSet, circle_centre, detect_dots, ellipse_conic
+    from ._ellipse import EllipseMeasure, ellipse_of_region, measure_ellipse
     from ._frames import (
         BAG_SUFFIXES,
         IMAGE_SUFFIXES,
@@ -45,9 +55,27 @@ if TYPE_CHECKING:
         wrap_angle,
     )
     from ._image import as_gray, check_image
-    from ._keypoints import KeypointMatcher, KeypointMatches, detect_keypoints
+    from ._keypoints import (
+        GATE_MIN_INLIERS,
+        GATE_MIN_RATIO,
+        KEYPOINT_BUDGET,
+        KEYPOINT_METHODS,
+        KeypointMatcher,
+        KeypointMatches,
+        detect_keypoints,
+    )
     from ._klt import KLTTracker, TrackState
-    from ._lines import LineMatch, LineSet, detect_lines, line_from_points, match_lines, nearest_representative
+    from ._lines import (
+        MERGE_GAP_PX,
+        LineMatch,
+        LineSet,
+        detect_lines,
+        line_error_px,
+        line_from_points,
+        line_px_scales,
+        match_lines,
+        nearest_representative,
+    )
     from ._measurement import (
         Measurement,
         associate_nearest,
@@ -70,8 +98,16 @@ if TYPE_CHECKING:
         tag_object_points,
     )
     from ._regions import Region, match_regions, normalized_area_features, segment_regions
-    from ._registration import AMBIGUITY_RATIO, localize_points, pose_from_points, register_lines, register_points
-    from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids
+    from ._registration import (
+        AMBIGUITY_RATIO,
+        LINE_ANCHORS,
+        localize_points,
+        pose_from_points,
+        register_lines,
+        register_points,
+    )
+    from ._tags import TAG_FAMILIES, TagSet, detect_tags, refine_quad_edges, tag_corner_ids, tag_families_in
+    from ._vanishing import line_intersections, segments_from_corners, vanishing_point
 
 __getattr__, __dir__ = attach(__name__, __file__)
 
@@ -92,6 +128,7 @@ __all__ = [
     "localize_points",
     "pose_from_points",
     "register_lines",
+    "LINE_ANCHORS",
     "register_points",
     "SE3",
     "Mat",
@@ -108,6 +145,13 @@ __all__ = [
     "rot_y",
     "rot_z",
     "save_camera",
+    "BoardSpec",
+    "CalibrationFailed",
+    "CalibrationResult",
+    "CHARUCO_DICTS",
+    "calibrate_views",
+    "detect_board",
+    "parse_board",
     "skew",
     "thetau",
     "thetau_to_R",
@@ -125,9 +169,14 @@ __all__ = [
     "detect_tags",
     "refine_quad_edges",
     "tag_corner_ids",
+    "tag_families_in",
     "KeypointMatcher",
     "KeypointMatches",
     "detect_keypoints",
+    "KEYPOINT_BUDGET",
+    "GATE_MIN_INLIERS",
+    "GATE_MIN_RATIO",
+    "KEYPOINT_METHODS",
     "KLTTracker",
     "TrackState",
     "LineSet",
@@ -136,6 +185,9 @@ __all__ = [
     "match_lines",
     "line_from_points",
     "nearest_representative",
+    "line_error_px",
+    "MERGE_GAP_PX",
+    "line_px_scales",
     "Region",
     "segment_regions",
     "match_regions",
@@ -157,4 +209,11 @@ __all__ = [
     "HomographySolution",
     "estimate_homography",
     "decompose_homography",
+    # ellipse, vanishing points, line intersections (issue 14)
+    "EllipseMeasure",
+    "ellipse_of_region",
+    "measure_ellipse",
+    "vanishing_point",
+    "line_intersections",
+    "segments_from_corners",
 ]

@@ -11,13 +11,15 @@ HELP = "teach by showing: approach with MPC, then servo on image features, in a 
 
 
 def add_arguments(p) -> None:
+    from vservo.servo.kinds import KINDS  # the registry names every kind (no list kept here)
+
     p.add_argument("--scene", default="default", help="built-in scene or scene TOML (default: default)")
     p.add_argument("--reference", help="reference image taken at the goal (default: rendered at the scene's goal)")
     p.add_argument("--start", help="start pose x,y,phi_deg (default: the scene's start)")
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
     p.add_argument(
         "--features",
-        choices=["dots", "tags", "lines", "regions", "keypoints"],
+        choices=list(KINDS),
         help="features to servo on (default: the scene's first kind: dots, tags, lines, regions, keypoints)",
     )
     p.add_argument("--out", required=True, help="run folder to write")
@@ -71,6 +73,7 @@ def options_from_args(args, out: Path):
         seed=args.seed,
         save_frames=args.save_frames,
         video=not args.no_video,
+        plots=True,
         max_servo_steps=args.max_steps,
         progress=not args.json,
     )
@@ -80,7 +83,11 @@ def report(summary: dict, as_json: bool) -> int:
     if as_json:
         emit_json(summary)
     else:
-        state = "converged" if summary["converged"] else f"did not converge ({summary.get('reason', '')})"
+        state = (
+            f"converged ({summary.get('stop_rule', '')})"
+            if summary["converged"]
+            else f"did not converge ({summary.get('reason', '')})"
+        )
 
         def num(key, fmt, scale=1.0):
             v = summary.get(key)
@@ -99,13 +106,7 @@ def report(summary: dict, as_json: bool) -> int:
 
 
 def run(args) -> int:
-    from ._teach import TeachError, run_teach
+    from ._teach import run_teach
 
     opt = options_from_args(args, Path(args.out))
-    try:
-        summary = run_teach(opt)
-    except TeachError:
-        import json
-
-        summary = json.loads((Path(args.out) / "summary.json").read_text())
-    return report(summary, args.json)
+    return report(run_teach(opt).to_dict(), args.json)

@@ -12,9 +12,6 @@ from ._base import FeatureKind, KindDefaults, Reference, SceneTie
 
 __all__ = ["KEYPOINTS", "Keypoints"]
 
-#: ORB keypoints of the reference image (more: more matches near the goal, slower matching)
-N_REFERENCE_KEYPOINTS = 600
-
 
 class Keypoints(FeatureKind):
     name = "keypoints"
@@ -41,10 +38,11 @@ class Keypoints(FeatureKind):
     )
 
     def reference(self, image, camera: Camera, with_model: bool):
-        matcher = KeypointMatcher(image, n_features=N_REFERENCE_KEYPOINTS)
+        matcher = KeypointMatcher(image)  # vision.KEYPOINT_BUDGET: one budget for every command
         return keypoint_reference(camera, matcher), matcher
 
     def measure(self, image, camera: Camera, reference: Reference, previous: Measurement | None, t: float):
+        assert reference.matcher is not None  # made with the reference
         return measure_keypoints(image, camera, reference.matcher, t=t)
 
     def from_scene(self, meas: Measurement, truth: dict, scene, wTcd) -> SceneTie:
