@@ -113,7 +113,7 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
     if refine not in ("edges", "subpix", "contour", "apriltag", "none"):
         raise ValueError(f"refine: expected 'edges', 'subpix', 'contour', 'apriltag' or 'none', got {refine!r}")
     gray = as_gray(image)
-    corners, ids, _ = _detector(family, "none" if refine == "edges" else refine, int(win_px)).detectMarkers(gray)
+    corners, ids, _ = _detector(family, "subpix" if refine == "edges" else refine, int(win_px)).detectMarkers(gray)
     if ids is None or len(ids) == 0:
         return TagSet(np.zeros(0, int), np.zeros((0, 4, 2)))
     ids = np.asarray(ids).ravel().astype(int)
