@@ -25,6 +25,10 @@ Extra keys (all optional):
   in feature space, the pose error is reported as is.
 - ``[unicycle]``: ``wheel_radius``, ``wheel_base`` [m], ``max_wheel_speed`` [rad/s], ``pan``
   (bool), ``max_pan_rate`` [rad/s].
+- ``features = "ellipse" | "segments" | "polar" | "vanishing" | "points3d" | "depth" |
+  "luminance"``: see :mod:`._sim_more` (``target.radius``, ``segment_form``,
+  ``target.texture`` and the ``[luminance]`` table). For ``luminance``, ``final_error_norm`` is
+  the RMS intensity error [grey levels] and ``stop_error`` is replaced by ``luminance.stop_rms``.
 """
 
 from __future__ import annotations
@@ -52,14 +56,16 @@ from vservo.vision import (
 )
 
 from ._errors import ServoError, SingularInteraction
+from ._fast import FastPointIBVS
 from ._features import FeatureSet, Hybrid25DFeature, MomentFeature, PoseFeature
 from ._laws import IBVS, PBVS, AdaptiveGain, Hybrid25D
 from ._robots import FreeCamera, camera_jacobian
+from ._sim_more import SIM_KINDS
 from .kinds import DOTS, LINES, Depth
 
 __all__ = ["SimConfig", "SimResult", "load_sim_config", "simulate", "FEATURE_KINDS"]
 
-FEATURE_KINDS = ("points", "lines", "moments", "pbvs", "hybrid")
+FEATURE_KINDS = ("points", "lines", "moments", "pbvs", "hybrid") + tuple(SIM_KINDS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +95,7 @@ class SimConfig:
     stop_on_lost: bool = True
     retreat_factor: float = 10.0
     unicycle: DiffDrive | None = None
+    extra: dict | None = None  # what the kinds of _sim_more need (circle, texture, law, ...)
 
 
 @dataclass(frozen=True, eq=False)
@@ -227,6 +234,8 @@ def load_sim_config(source) -> SimConfig:
         "retreat_factor",
         "mount",
         "unicycle",
+        "segment_form",
+        "luminance",
     }
     unknown = sorted(set(doc) - known)
     if unknown:
@@ -282,7 +291,14 @@ def load_sim_config(source) -> SimConfig:
     pts = np.asarray(tgt["points"], dtype=float) if isinstance(tgt["points"], list) else None
     if pts is None or pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 1 or not np.all(np.isfinite(pts)):
         raise _bad("target.points", "a list of [x, y, z] (metres)", tgt["points"])
-    need = {"points": 3, "lines": 3, "moments": 3, "pbvs": 4, "hybrid": 4}[features]
+    need = {
+        "points": 3,
+        "lines": 3,
+        "moments": 3,
+        "pbvs": 4,
+        "hybrid": 4,
+        **{k.name: k.need for k in SIM_KINDS.values()},
+    }[features]
     if len(pts) < need:
         raise _bad("target.points", f">= {need} points for features = {features!r}", tgt["points"])
     if features in ("lines", "moments", "hybrid", "pbvs") and len(pts) >= 3:
@@ -290,6 +306,9 @@ def load_sim_config(source) -> SimConfig:
         sv = np.linalg.svd(pts - c, compute_uv=False)
         if sv[-1] > 1e-9 * max(sv[0], 1e-12) and features in ("lines", "moments", "hybrid"):
             raise _bad("target.points", f"coplanar points for features = {features!r}", tgt["points"])
+    sk = SIM_KINDS.get(features)
+    base = path.parent if isinstance(source, (str, Path)) else None
+    extra = sk.options(doc, tgt, pts, base) if sk is not None else {}
     unicycle = None
     if robot == "unicycle":
         mnt = doc.get("mount", {})
@@ -353,6 +372,7 @@ def load_sim_config(source) -> SimConfig:
         stop_on_lost=sol,
         retreat_factor=_num(doc, "retreat_factor", 10.0, positive=True),
         unicycle=unicycle,
+        extra=extra,
     )
 
 
@@ -380,6 +400,7 @@ class _Measurer:
         self.goal_cTt: np.ndarray | None = None
         self.goal_moments: tuple[float, float] = (1.0, 1.0)
         self._last_cTw: np.ndarray | None = None
+        self.goal_depths: np.ndarray | None = None  # Z* per point (features = "depth")
 
     def pixels(self, wTc, noisy: bool):
         P_c = (self.cfg.points_w - wTc[:3, 3]) @ wTc[:3, :3]
@@ -415,8 +436,10 @@ class _Measurer:
         cfg = self.cfg
         P_c, uv, Ztrue = self.pixels(wTc, noisy)
         xy = self.assumed.pixel_to_normalized(uv)
-        cTw_true = inv_T(wTc)
         kind = cfg.features
+        sk = SIM_KINDS.get(kind)
+        if sk is not None and sk.features is not None:
+            return sk.features(self, wTc, noisy)
         const = None if cfg.depth == "true" else float(cfg.depth)
         if kind == "points":
             # THE Measurement -> FeatureSet builder of the pipeline's point kinds
@@ -425,6 +448,7 @@ class _Measurer:
             if cfg.units == "pixels":
                 w = [np.array([self.assumed.fx, self.assumed.fy])] * len(xy)
             return DOTS.features(_measurement("points", xy, uv), Depth(Z=Z), weights=w)
+        cTw_true = inv_T(wTc)
         # target plane n.P = d in the camera frame
         if const is None:
             n_c = cTw_true[:3, :3] @ self.normal_w
@@ -475,6 +499,9 @@ def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:
     if cfg.features in ("pbvs", "hybrid"):
         meas.goal_cTt = meas.pose_cTt(goal_wTc, uv)
         meas._last_cTw = None  # the goal's pose is no prior for the start's
+    sk = SIM_KINDS.get(cfg.features)
+    if sk is not None and sk.goal is not None:
+        sk.goal(meas, goal_wTc, uv)
     if cfg.features == "moments":
         xy = meas.assumed.pixel_to_normalized(uv)
         a_star = MomentFeature.from_polygon(xy, (0.0, 0.0, 1.0), ("a",)).value()[0]
@@ -493,6 +520,33 @@ def _desired(meas: _Measurer, goal_wTc) -> FeatureSet:
     return meas.features(goal_wTc, noisy=False)
 
 
+def _norm3(a) -> float:
+    """Euclidean norm of a short vector (np.linalg.norm's call overhead dominates the loop)."""
+    return math.sqrt(float(np.dot(a, a)))
+
+
+def _fast_law(cfg: SimConfig, meas: _Measurer, s_star: FeatureSet) -> FastPointIBVS | None:
+    """The preallocated point law for the configurations where it is the same law, else None.
+
+    Points, free camera, L̂ = current L, constant gain, no continuous start: then the general
+    ``IBVS`` computes ``-λ L⁺ e`` (SVD) and ``FastPointIBVS`` the same least-squares solution
+    by a Cholesky solve (tests check both give the same run); the margin of L̂ = L of full
+    rank is exactly 1 (``L⁺L = I``). A rank-deficient L fails the Cholesky factorization and
+    raises ``SingularInteraction`` as the SVD rank check does.
+    """
+    if not (
+        cfg.features == "points"
+        and cfg.robot == "camera"
+        and cfg.interaction == "current"
+        and cfg.mu == 0
+        and not callable(cfg.gain)
+        and len(s_star.features) >= 3
+    ):
+        return None
+    w = (meas.assumed.fx, meas.assumed.fy) if cfg.units == "pixels" else (1.0, 1.0)
+    return FastPointIBVS(len(s_star.features), float(cfg.gain), "current", weights=w)
+
+
 def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     """Run the ideal-feature servo loop described by ``cfg``.
 
@@ -502,6 +556,9 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     the camera retreats too far (``"retreat"``), L̂ is singular (``"singular"``) or after
     ``max_steps`` (``"max_steps"``).
     """
+    sk = SIM_KINDS.get(cfg.features)
+    if sk is not None and sk.loop is not None:
+        return sk.loop(cfg, record)
     rng = np.random.default_rng(cfg.seed)
     meas = _Measurer(cfg, rng)
     uni = cfg.unicycle
@@ -519,12 +576,16 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
         meas_features = lambda T: meas.features(T, True, meas.goal_moments)  # noqa: E731
     else:
         meas_features = lambda T: meas.features(T, True)  # noqa: E731
-    Law = {"points": IBVS, "lines": IBVS, "moments": IBVS, "pbvs": PBVS, "hybrid": Hybrid25D}[cfg.features]
+    Law = {"pbvs": PBVS, "hybrid": Hybrid25D}.get(cfg.features, IBVS)
     L_from: Any = cfg.interaction  # one of L_CHOICES, checked at load
     law = Law(gain=cfg.gain, L_from=L_from, stop_error=cfg.stop_error, mu=cfg.mu, warn_margin=False)
     d_ref = max(
         np.linalg.norm(pose_of(cfg.start)[:3, 3] - meas.centroid_w), np.linalg.norm(goal_wTc[:3, 3] - meas.centroid_w)
     )
+    fast = _fast_law(cfg, meas, s_star)
+    if fast is not None:
+        xy_star = np.array([[f.x, f.y] for f in s_star.features])
+        Z_const = None if cfg.depth == "true" else np.full(len(xy_star), float(cfg.depth))
     state = np.array(cfg.start, dtype=float)
     hist_e, hist_p, hist_m, hist_pe, hist_re = [], [], [], [], []
     inv_goal = inv_T(goal_wTc)
@@ -544,39 +605,52 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
             if cfg.stop_on_lost or (~(Z > 1e-9)).any():
                 reason, steps = "lost", k
                 break
-        if np.linalg.norm(wTc[:3, 3] - meas.centroid_w) > cfg.retreat_factor * d_ref:
+        if _norm3(wTc[:3, 3] - meas.centroid_w) > cfg.retreat_factor * d_ref:
             reason, steps = "retreat", k
             break
         try:
-            s = meas_features(wTc)
-            cJq = None if isinstance(robot, FreeCamera) else camera_jacobian(robot, state)
-            step = law(s, s_star, cJq, t=k * cfg.dt, q_dot0=q_dot0)
+            if fast is not None:
+                # without noise the measured pixels are the ones just projected
+                uv_m, Z_m = (uv, Z) if cfg.noise_px == 0 else meas.pixels(wTc, True)[1:]
+                q_law = fast(meas.assumed.pixel_to_normalized(uv_m), Z_m if Z_const is None else Z_const, xy_star)
+                err = math.sqrt(float(np.dot(fast.e, fast.e)))
+                margin, q_cmd, done = 1.0, q_law, err < cfg.stop_error  # margin: see _fast_law
+            else:
+                s = meas_features(wTc)
+                cJq = None if isinstance(robot, FreeCamera) else camera_jacobian(robot, state)
+                step = law(s, s_star, cJq, t=k * cfg.dt, q_dot0=q_dot0)
+                err, margin, q_law, q_cmd, done = (
+                    step.error_norm,
+                    step.margin,
+                    step.q_dot_law,
+                    step.q_dot,
+                    step.converged,
+                )
         except SingularInteraction:
             reason, steps = "singular", k
             break
         except ValueError:  # a feature became degenerate (e.g. a line through the centre)
             reason, steps = "degenerate", k
             break
-        err = step.error_norm
         if record:
             hist_e.append(err)
             hist_p.append(wTc[:3, 3].copy())
-            hist_m.append(step.margin)
+            hist_m.append(margin)
             cdTc_k = inv_goal @ wTc
-            hist_pe.append(float(np.linalg.norm(cdTc_k[:3, 3])))
-            hist_re.append(float(np.linalg.norm(thetau(cdTc_k[:3, :3]))))
-        min_margin = min(min_margin, step.margin)
+            hist_pe.append(_norm3(cdTc_k[:3, 3]))
+            hist_re.append(_norm3(thetau(cdTc_k[:3, :3])))
+        min_margin = min(min_margin, margin)
         if not math.isfinite(err):
             reason, steps = "diverged", k
             break
-        if step.converged:
+        if done:
             reason, steps, converged = "converged", k, True
             break
         if k == cfg.max_steps:
             break
         if q_dot0 is None:
-            q_dot0 = step.q_dot_law
-        q, _ = robot.saturate(step.q_dot)
+            q_dot0 = q_law
+        q, _ = robot.saturate(q_cmd)
         if isinstance(robot, DiffDrive):
             max_wheel = max(max_wheel, float(np.max(np.abs(robot.wheel_matrix() @ q))))
         state = robot.step(state, q, cfg.dt)
