@@ -62,6 +62,18 @@ ACCEPT = {
         "heading_deg": 0.5,
         "feature_px": {"feature_threshold": 0.79, "settled": 0.9},
     },
+    # the kinds added on the protocol (helper feat's rows; measured 0.17-0.34 px, 0.4-5.3 mm)
+    "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.29}},
+    "ibvs-segments": {
+        "position_m": 0.005,
+        "heading_deg": 0.5,
+        "feature_px": {"feature_threshold": 0.29, "settled": 0.8},
+    },
+    "ibvs-luminance": {
+        "position_m": 0.008,
+        "heading_deg": 0.5,
+        "feature_px": {"feature_threshold": 0.29, "settled": 0.8},
+    },
 }
 
 #: (row, start index) -> why the row fails from that start (tests: xfail(strict=True); README)

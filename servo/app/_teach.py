@@ -179,23 +179,26 @@ def _pnp_world(P_w, uv, camera, how, wTc_pred=None):
     return wTf @ inv_T(sol.cTt), how, sol.reproj_px
 
 
-#: a dot target spanning fewer pixels than this gives no pose to localize on: measured on the
-#: default scene's 4-dot target at 1.6-2.2 m (35-48 px), its position error is 0.4-3 cm, worse than
-#: odometry over the seconds it takes to see a tag again
+#: a dot target whose dots span fewer pixels than this gives no pose to localize on: measured on
+#: the default scene's 4-dot target at 1.6-2.2 m (35-48 px), its position error is 0.4-3 cm, worse
+#: than odometry over the seconds it takes to see the tag again
 DOTS_MIN_SPAN_PX = 60.0
 
 
 def _dots_pose(image, camera, target: Dots, wTc_pred=None):
     """Pose from a dot target's blobs: :func:`vservo.vision.localize_points` (no permutation search)."""
     dots = detect_dots(image)
-    if len(dots) < 4 or np.ptp(dots.uv_px, axis=0).max() < DOTS_MIN_SPAN_PX:
+    if len(dots) < 4:
         return None
     P_w = np.array([p for _, p in target.points])
     tTw = inv_T(target.wTt)
     P_t = P_w @ tTw[:3, :3].T + tTw[:3, 3]
     prior = None if wTc_pred is None else inv_T(wTc_pred) @ target.wTt
-    sol, _ = localize_points(P_t, dots.uv_px, camera, prior)
+    sol, assign = localize_points(P_t, dots.uv_px, camera, prior)
     if sol is None:
+        return None
+    # the extent of the dots found (clutter blobs do not count)
+    if np.ptp(dots.uv_px[assign[assign >= 0]], axis=0).max() < DOTS_MIN_SPAN_PX:
         return None
     return target.wTt @ inv_T(sol.cTt), "dots", sol.reproj_px
 
