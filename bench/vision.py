@@ -138,7 +138,8 @@ def main(argv=None) -> int:
             for row in r["register_lines"]:
                 print(
                     f"  register_lines K={row['K']:>2}: {row['ours_ms']:8.2f} ms  exhaustive {row['exhaustive_ms']:8.2f} ms"
-                    f"  ratio {row['ratio']:6.1f}x  same result {row['same']}"
+                    f"  ratio {row['ratio']:6.1f}x  median error vs the true shift: ours {row['ours_err_px']:.2f} px,"
+                    f" exhaustive {row['exhaustive_err_px']:.2f} px"
                 )
             print(f"  line replay, real static clip {r['line_replay']['size']}: {r['line_replay']['fps']:.1f} frames/s")
             kp = r["keypoints_704x576"]
@@ -176,11 +177,23 @@ def real_figures(repeat: int) -> dict:
             t0 = time.perf_counter()
             b = _exhaustive(ref, det, f_px)
             t_ex.append(time.perf_counter() - t0)
-        same = (a is None and b is None) or (
-            a is not None and b is not None and np.allclose(a.values[:, 0], b, rtol=0, atol=1e-12)
-        )
+        # error against the known transform (x' = 1.04 x + shift, in normalized coordinates)
+        tx, ty = (0.04 * cam.cx - 12) / f_px, (0.04 * cam.cy - 9) / f_px
+        r_, t_ = ref.values[:, 0], ref.values[:, 1]
+        true = 1.04 * r_ + tx * np.cos(t_) + ty * np.sin(t_)
+        err_o = float(np.median(np.abs(a.values[:, 0] - true)) * f_px) if a is not None else float("inf")
+        err_e = float(np.median(np.abs(b - true)) * f_px) if b is not None else float("inf")
         o, e = float(np.median(t_ours)) * 1e3, float(np.median(t_ex)) * 1e3
-        rows.append({"K": len(ref), "ours_ms": o, "exhaustive_ms": e, "ratio": e / o, "same": bool(same)})
+        rows.append(
+            {
+                "K": len(ref),
+                "ours_ms": o,
+                "exhaustive_ms": e,
+                "ratio": e / o,
+                "ours_err_px": err_o,
+                "exhaustive_err_px": err_e,
+            }
+        )
     # line replay on the real static clip (decode + lines + servo step, no video, no plots)
     from vservo.servo.app import run_replay
 
