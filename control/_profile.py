@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from vservo.vision import Vec
+from vservo.vision import Mat, Vec
 
 from ._paths import Path
 from ._robot import DiffDrive
@@ -101,12 +101,32 @@ def turning_points(abs_kappa: Vec, rtol: float = 1e-9) -> tuple[NDArray[np.bool_
     return mask, runs
 
 
-def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar: float):
+def _max_accel(a: float, w: float, h: float, b: float, inv_at2: float) -> float:
+    """The largest constant ``a'' <= a`` keeping the ellipse at a point ``h`` into the cell with
+    ``|kappa|/a_r = b``: ``(a''/a_t)^2 + ((w + 2 a'' h) b)^2 <= 1`` (``a`` itself if it holds)."""
+    z = (w + 2.0 * a * h) * b
+    if a * a * inv_at2 + z * z <= 1.0:
+        return a
+    b2 = b * b
+    A = inv_at2 + 4.0 * b2 * h * h
+    B = 4.0 * b2 * w * h
+    C = (b * w) ** 2 - 1.0
+    disc = B * B - 4.0 * A * C
+    return min(a, (-B + math.sqrt(disc if disc > 0.0 else 0.0)) / (2.0 * A))
+
+
+def _sweep(
+    w0: float, ds: list, kap: list, flag: list, kin: list, hin: list, soft: list, wtp: list, at: float, ar: float
+):
     """Maximum-acceleration sweep over nodes 0..N (see module docstring).
 
     ``ds[c]``: cell lengths (N); ``kap``, ``soft``, ``wtp``: per node (N+1): |kappa|, velocity-only
-    limit on w, and the TP restart value (inf where no TP). Returns (w, src): w per node
-    (inf = no curve alive) and the node index where the curve through each node started.
+    limit on w, and the TP restart value (inf where no TP); ``kin[3c:3c+3]``, ``hin[3c:3c+3]``:
+    |kappa|/a_r at the interior samples of cell c and their distance from its start, checked
+    where ``flag[c]`` (see :func:`_inner_checks`). The constant acceleration of a cell holds
+    the ellipse at both ends and at the samples. Returns
+    (w, src): w per node (inf = no curve alive) and the node index where the curve through
+    each node started.
     """
     n = len(ds)
     W = [0.0] * (n + 1)
@@ -116,28 +136,31 @@ def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar:
     W[0] = w
     inv_at2 = 1.0 / (at * at)
     inf = math.inf
+    inv_ar = 1.0 / ar
     for c in range(n):
         if w < inf:
-            k0 = kap[c]
-            k1 = kap[c + 1]
             h = ds[c]
-            z0 = w * k0 / ar
+            z0 = w * kap[c] * inv_ar
             if z0 > 1.0 + 1e-9:
                 w = inf
             else:
-                a = at * math.sqrt(max(0.0, 1.0 - z0 * z0))
-                b = k1 / ar
+                b = kap[c + 1] * inv_ar
                 C = (b * w) ** 2 - 1.0
                 if C > 1e-12:
                     w = inf
                 else:
-                    b2 = b * b
-                    A = inv_at2 + 4.0 * b2 * h * h
-                    B = 4.0 * b2 * w * h
-                    disc = B * B - 4.0 * A * C
-                    a_end = (-B + math.sqrt(disc if disc > 0.0 else 0.0)) / (2.0 * A)
-                    if a_end < a:
-                        a = a_end
+                    a = at * math.sqrt(max(0.0, 1.0 - z0 * z0))
+                    z = (w + 2.0 * a * h) * b
+                    if a * a * inv_at2 + z * z > 1.0:  # the end binds (checked inline: the common case)
+                        a = _max_accel(a, w, h, b, inv_at2)
+                    if flag[c]:
+                        for i in range(3 * c, 3 * c + 3):
+                            bj = kin[i]
+                            if bj > b:  # a sample below the end's |kappa| is implied by the end
+                                hj = hin[i]
+                                z = (w + 2.0 * a * hj) * bj
+                                if a * a * inv_at2 + z * z > 1.0:
+                                    a = _max_accel(a, w, hj, bj, inv_at2)
                     if a < 0.0:
                         a = 0.0
                     w = w + 2.0 * a * h
@@ -153,6 +176,17 @@ def _sweep(w0: float, ds: list, kap: list, soft: list, wtp: list, at: float, ar:
         W[k] = w
         S[k] = src
     return W, S
+
+
+def _inner_checks(k_in: Mat, h_in: Mat, k_end: Vec, ar: float) -> tuple[list, list, list]:
+    """The sweep's per-cell interior data (sweep order): ``flag`` (N,), ``|kappa|/a_r`` (3N,), distances (3N,).
+
+    Within a cell the sweep's w is non-decreasing from the start (a >= 0), so a sample whose
+    |kappa| is at most the cell end's is implied by the end's ellipse (smaller w times smaller
+    |kappa|): ``flag[c]`` marks the cells with a sample above their end's |kappa|.
+    """
+    flag = (k_in > k_end[:, None]).any(axis=1)
+    return flag.tolist(), (k_in / ar).ravel().tolist(), h_in.ravel().tolist()
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,6 +235,8 @@ class Profile:
     turning_points_u: list
     v_start: float = 0.0
     v_end: float = 0.0
+    kappa_samples: Mat | None = None
+    s_samples: Mat | None = None
     extra: dict = field(default_factory=dict, compare=False)
 
     @property
@@ -233,8 +269,18 @@ class Profile:
 
     @property
     def max_ellipse_ratio(self) -> float:
-        """Maximum of :attr:`ellipse_ratio` (<= 1 for a valid profile)."""
-        return float(self.ellipse_ratio.max())
+        """Largest ellipse ratio at the nodes and inside the cells (<= 1 for a valid profile).
+
+        Inside a cell ``w = v^2`` is linear in arc length (constant a_t); the ratio is evaluated
+        there at the interior samples ``s_samples`` with |kappa| ``kappa_samples`` (``CELL_SAMPLES``
+        per cell), the points where the solver holds it, besides :attr:`ellipse_ratio` at the nodes.
+        """
+        r = float(self.ellipse_ratio.max())
+        if self.kappa_samples is not None and self.s_samples is not None:
+            w = self.v[:-1, None] ** 2 + 2.0 * self.a_t_cells[:, None] * (self.s_samples - self.s[:-1, None])
+            inner = (self.a_t_cells[:, None] / self.at_max) ** 2 + (w * self.kappa_samples / self.ar_max) ** 2
+            r = max(r, float(inner.max()))
+        return r
 
     @property
     def max_wheel_ratio(self) -> float:
@@ -325,6 +371,84 @@ class Profile:
         }
 
 
+#: Interior samples per cell where the sweeps also hold the ellipse (``_cell_curvature``): with
+#: the nodes, 4 sub-intervals; between samples the ratio can exceed 1 by O((h/4)^2 kappa''),
+#: under 1e-4 on the test paths (the profile must hold it to 1e-3).
+CELL_SAMPLES = 3
+#: A curvature maximum is reported as a turning point when it stands out from its surroundings
+#: by this fraction of max|kappa| (its prominence): the speed limit sqrt(a_r/|kappa|) of a lower
+#: bump differs by < 0.05 % from its neighbours', below what the profile resolves; the spline
+#: wiggle of dense or rounded samples (1e-12 m on 1e-4 m spacing) is ~1e-4 of max|kappa|.
+TP_PROMINENCE = 1e-3
+
+
+#: ... and by this multiple of the curvature's knot-scale noise, the median |second difference|
+#: of |kappa| over the grid: a smooth curvature has second differences ~kappa'' h^2 (tiny), an
+#: interpolating spline through noisy samples (1e-11 m rounding at 0.16 mm spacing: 27,000
+#: maxima) oscillates node to node with second differences 2-4x its amplitude, so 10x that
+#: median lies above every oscillation and far below a real bump of the curvature.
+TP_NOISE = 10.0
+
+
+def _prominence_threshold(ak: Vec) -> float:
+    """Smallest prominence of a reported turning point: ``TP_PROMINENCE``, ``TP_NOISE`` (see there)."""
+    if ak.size < 3:
+        return 0.0
+    return max(TP_PROMINENCE * float(ak.max()), TP_NOISE * float(np.median(np.abs(np.diff(ak, 2)))))
+
+
+def _cell_curvature(path: Path, u: Vec, ak: Vec, s: Vec) -> tuple[Vec, Mat, Mat]:
+    """Per cell: the bound of |kappa| (N,) over the nodes and ``CELL_SAMPLES`` interior samples,
+    |kappa| at those samples (N, CELL_SAMPLES) and their arc length (N, CELL_SAMPLES).
+
+    The samples split each cell uniformly in ``u``; their arc length is taken proportional
+    within the cell (the parametric speed varies by O(h) over a cell: the error is O(h^2),
+    a shift of the check point, not of the constraint).
+    """
+    tau = np.arange(1, CELL_SAMPLES + 1) / (CELL_SAMPLES + 1)
+    ui = u[:-1, None] + np.diff(u)[:, None] * tau[None, :]
+    k_in = np.abs(path.curvature(ui.ravel())).reshape(ui.shape)
+    si = s[:-1, None] + np.diff(s)[:, None] * tau[None, :]
+    return np.maximum(np.maximum(ak[:-1], ak[1:]), k_in.max(axis=1)), k_in, si
+
+
+def _prominent(ak: Vec, runs: list[tuple[int, int]], delta: float) -> list[tuple[int, int]]:
+    """The maxima ``runs`` of ``ak`` that rise at least ``delta`` above the valleys around them.
+
+    A hysteresis (zig-zag) pass over the maxima: a maximum is kept once the curvature has
+    fallen ``delta`` below it before reaching a higher one; of maxima closer than ``delta``
+    the highest is kept. The path ends count as rising / falling (as in :func:`turning_points`).
+    """
+    if len(runs) < 2 or delta <= 0:
+        return runs
+    starts = np.array([a for a, _ in runs])
+    ends = np.array([b for _, b in runs])
+    # lowest |kappa| between consecutive maxima
+    trough = np.array([ak[b : a + 1].min() for b, a in zip(ends[:-1], starts[1:])])
+    top = ak[starts]
+    keep: list[int] = []
+    up, cand, low = True, 0, math.inf
+    for i in range(1, len(runs)):
+        t = float(trough[i - 1])
+        if up:
+            low = min(low, t)
+            if top[cand] - low >= delta:
+                keep.append(cand)
+                up = False
+            elif top[i] > top[cand]:
+                cand, low = i, math.inf
+                continue
+            else:
+                continue
+        else:
+            low = min(low, t)
+        if top[i] - low >= delta:
+            up, cand, low = True, i, math.inf
+    if up:
+        keep.append(cand)
+    return [runs[i] for i in keep]
+
+
 def _grid(path: Path, ds: float, n_min: int, n_max: int) -> Vec:
     L = path.length
     n = int(np.clip(math.ceil(L / ds), n_min, n_max))
@@ -332,14 +456,14 @@ def _grid(path: Path, ds: float, n_min: int, n_max: int) -> Vec:
     bp = np.asarray(path.breakpoints, float)
     bp = bp[(bp > path.u_min) & (bp < path.u_max)]
     if bp.size:
+        bp = np.unique(bp)
         u = np.union1d(u, bp)
-        # drop nodes closer than 1e-6 of a cell to a breakpoint (keep the breakpoint)
+        # drop nodes closer than 1e-6 of a cell to a breakpoint (keep the breakpoint): the
+        # nearest breakpoint of each node by bisection, O(n log n) time and O(n) memory
         du = (path.u_max - path.u_min) / n
-        keep = np.ones(u.size, bool)
-        near = np.abs(u[:, None] - bp[None, :]).min(axis=1) if bp.size < 2000 else None
-        if near is not None:
-            keep = ~((near > 0) & (near < 1e-6 * du))
-        u = u[keep]
+        j = np.searchsorted(bp, u)
+        near = np.minimum(np.abs(u - bp[np.maximum(j - 1, 0)]), np.abs(u - bp[np.minimum(j, bp.size - 1)]))
+        u = u[~((near > 0) & (near < 1e-6 * du))]
     return u
 
 
@@ -408,6 +532,7 @@ def velocity_profile(
     s = np.concatenate([[0.0], np.cumsum(path._cell_lengths(u))])
     dsc = np.diff(s)
     ak = np.abs(kappa)
+    kc, k_in, s_in = _cell_curvature(path, u, ak, s)
     with np.errstate(divide="ignore"):
         w_ell = np.where(ak > 0, ar / ak, np.inf)
     w_soft = np.full(u.size, float(v_max) ** 2)
@@ -417,7 +542,14 @@ def velocity_profile(
     mask, runs = turning_points(ak)
     mask &= ak > 1e-9
     runs = [r for r in runs if ak[r[0]] > 1e-9]
-    w_tp = np.where(mask, w_lim, np.inf)
+    # every local maximum restarts the sweeps (a restart never raises the profile, and the curves
+    # need one at each node where they meet the limit); only the real maxima are reported. The
+    # restart speed also holds in the two adjacent cells (a maximum between the nodes), so that
+    # the sweeps can leave the turning point at constant speed.
+    akn = np.maximum(np.concatenate([[kc[0]], kc]), np.concatenate([kc, [kc[-1]]]))
+    with np.errstate(divide="ignore"):
+        w_tp = np.where(mask, np.minimum(np.where(akn > 0, ar / akn, np.inf), w_soft), np.inf)
+    runs = _prominent(ak, runs, _prominence_threshold(ak))
 
     def _why(k: int) -> str:
         lim = {"v_max": float(v_max) ** 2, "ellipse": w_ell[k]}
@@ -440,8 +572,12 @@ def velocity_profile(
             )
 
     kl, dl = ak.tolist(), dsc.tolist()
-    Wf, Sf = _sweep(float(v_start) ** 2, dl, kl, w_soft.tolist(), w_tp.tolist(), at, ar)
-    Wb, Sb = _sweep(float(v_end) ** 2, dl[::-1], kl[::-1], w_soft[::-1].tolist(), w_tp[::-1].tolist(), at, ar)
+    h_in = s_in - s[:-1, None]  # interior samples' distance from the cell start, forward (N, 3)
+    inner_f = _inner_checks(k_in, h_in, ak[1:], ar)
+    # backwards the cells are crossed from their end: samples reversed, distances from the end
+    inner_b = _inner_checks(k_in[::-1, ::-1], (s[1:, None] - s_in)[::-1, ::-1], ak[:-1][::-1], ar)
+    Wf, Sf = _sweep(float(v_start) ** 2, dl, kl, *inner_f, w_soft.tolist(), w_tp.tolist(), at, ar)
+    Wb, Sb = _sweep(float(v_end) ** 2, dl[::-1], kl[::-1], *inner_b, w_soft[::-1].tolist(), w_tp[::-1].tolist(), at, ar)
     Wf = np.asarray(Wf)
     Wb = np.asarray(Wb)[::-1]
     Sb = (u.size - 1) - np.asarray(Sb)[::-1]
@@ -506,4 +642,6 @@ def velocity_profile(
         turning_points_u=tps,
         v_start=float(v_start),
         v_end=float(v_end),
+        kappa_samples=k_in,
+        s_samples=s_in,
     )
