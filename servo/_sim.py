@@ -467,7 +467,8 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     intrinsics), build the features, run the law, saturate, integrate exactly. The run stops
     when the law's stop criterion holds (converged), a feature is lost (``reason="lost"``),
     the camera retreats too far (``"retreat"``), L̂ is singular (``"singular"``) or after
-    ``max_steps`` (``"max_steps"``).
+    ``max_steps`` (``"max_steps"``). With ``record=False`` the history keeps only
+    ``error_norm`` (the other histories, which cost a rotation log per step, stay empty).
     """
     rng = np.random.default_rng(cfg.seed)
     meas = _Measurer(cfg, rng)
@@ -525,8 +526,8 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
             reason, steps = "degenerate", k
             break
         err = step.error_norm
+        hist_e.append(err)  # always: a float a step (sweeps classify failures from it)
         if record:
-            hist_e.append(err)
             hist_p.append(wTc[:3, 3].copy())
             hist_m.append(step.margin)
             cdTc_k = inv_goal @ wTc

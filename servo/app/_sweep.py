@@ -30,7 +30,7 @@ from ._runfolder import _cell
 from ._sweep_spec import SweepSpec
 from ._sweep_tasks import COLUMNS, run_batch
 
-__all__ = ["SweepResult", "run_sweep", "read_results", "batch_size", "results_columns"]
+__all__ = ["SweepResult", "run_sweep", "run_sweep_batch", "read_results", "batch_size", "results_columns"]
 
 log = logging.getLogger("vservo")
 
@@ -75,6 +75,14 @@ def read_results(path) -> tuple[list[str], list[dict]]:
     header = next(reader)
     rows = [dict(zip(header, r)) for r in reader if len(r) == len(header)]
     return header, rows
+
+
+def run_sweep_batch(spec: SweepSpec, indices) -> list[dict]:
+    """The rows of runs ``indices`` of ``spec``, computed in this process (what a worker returns).
+
+    For checking or re-running single rows (a failing run's index from ``results.csv``).
+    """
+    return run_batch(spec.payload(), [int(i) for i in indices])["rows"]
 
 
 def _format(row: dict, columns: list[str]) -> list[str]:

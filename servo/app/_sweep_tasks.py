@@ -50,7 +50,7 @@ FAILURES = ("diverged", "lost", "local_minimum", "timeout", "singular", "retreat
 STALL_PROGRESS, STALL_WINDOW = 0.01, 0.1
 #: an error 10x its start value is not a slow convergence
 DIVERGE_FACTOR = 10.0
-#: 16 draws (~1.2 ms each, about a third of a typical run) give the 0.9 quantile to ~ +-10 %:
+#: 16 draws (one 16-step simulation, ~15 % of a typical run) give the 0.9 quantile to ~ +-10 %:
 #: at the goal a noisy measurement is below the threshold 9 times in 10
 NOISE_FLOOR_DRAWS, NOISE_FLOOR_QUANTILE = 16, 0.9
 
@@ -196,10 +196,21 @@ def start_pose(cfg, inputs: dict, fixed: dict, rng: np.random.Generator) -> np.n
 
 
 def _noise_floor(cfg, simulate, seed: int) -> float:
-    """The ``NOISE_FLOOR_QUANTILE`` quantile of the error norm at the goal under the run's noise."""
-    at_goal = dataclasses.replace(cfg, start=cfg.goal, max_steps=0, stop_error=1e-300)
-    draws = np.random.SeedSequence([seed, 1]).generate_state(NOISE_FLOOR_DRAWS, np.uint32)
-    e = [simulate(dataclasses.replace(at_goal, seed=int(s)), record=False).final_error_norm for s in draws]
+    """The ``NOISE_FLOOR_QUANTILE`` quantile of the error norm at the goal under the run's noise.
+
+    One simulation that starts at the goal with a vanishing gain (the camera stays put) and never
+    stops early: its ``NOISE_FLOOR_DRAWS`` error norms are those of independent noise draws.
+    """
+    at_goal = dataclasses.replace(
+        cfg,
+        start=cfg.goal,
+        gain=1e-300,
+        mu=0.0,
+        max_steps=NOISE_FLOOR_DRAWS - 1,
+        stop_error=1e-300,
+        seed=int(np.random.SeedSequence([seed, 1]).generate_state(1, np.uint32)[0]),
+    )
+    e = simulate(at_goal, record=False).history["error_norm"]
     return float(np.quantile(e, NOISE_FLOOR_QUANTILE))
 
 
@@ -234,7 +245,7 @@ def sim_run(state: dict, inputs: dict, fixed: dict, seed: int) -> dict:
             out.update(converged=False, stop_rule="lost", failure="not_in_view", reason="start does not see the target")
             out.update(steps=0)
             return out
-    res = simulate(cfg, record=True)
+    res = simulate(cfg, record=False)
     e_hist = np.asarray(res.history["error_norm"], float)
     failure = "" if res.converged else classify_sim(res.reason, e_hist)
     out.update(

@@ -1,8 +1,8 @@
 """``vservo sweep``: a Monte Carlo sweep on dask.distributed; ``DIR/results.csv`` one row per run.
 
 Exit codes: 0 the sweep ran (whatever the runs' outcomes: they are its result), 2 bad input (the
-spec, the folder, an unreachable scheduler), 130 interrupted (the rows so far kept; run the same
-command again to resume). With ``--json`` standard output is one JSON object with ``runs``,
+spec, the folder, an unreachable scheduler), 130 / 143 interrupted by SIGINT / SIGTERM (the rows so far
+kept, the summary written; run the same command again to resume). With ``--json`` standard output is one JSON object with ``runs``,
 ``runs_done``, ``converged``, ``success_rate``, ``success_rate_ci95``, ``failures``, ``workers``,
 ``wall_time_s``, ``runs_per_s``, ``outputs`` (CLI.md).
 """
@@ -12,6 +12,8 @@ from __future__ import annotations
 import logging
 
 from ._cliutil import EXIT_OK, UserError, add_json_flag, emit_json
+
+EXIT_TERMINATED = 143
 
 HELP = "Monte Carlo sweep of sim or teach runs on dask (local cluster or --scheduler); resumable"
 
@@ -28,14 +30,31 @@ def add_arguments(parser) -> None:
     add_json_flag(parser)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, turned into an interrupt so that the sweep writes its summary before exiting."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def run(args) -> int:
+    import signal
+
     from ._sweep import run_sweep
     from ._sweep_spec import load_sweep_spec
 
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers: expected an integer >= 1, got {args.workers}")
     spec = load_sweep_spec(args.spec)  # ValueError naming the key -> exit 2
-    res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
+    old = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
+    except _Terminated:
+        log.info("vservo sweep: terminated (SIGTERM); the rows so far are kept, run again to resume")
+        return EXIT_TERMINATED
+    finally:
+        signal.signal(signal.SIGTERM, old)
     s = res.to_dict()
     if args.json:
         emit_json(s)

@@ -1,0 +1,270 @@
+"""vservo sweep: a real dask scheduler and workers, resume after a kill, exceptions as rows, the spec."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from vservo.servo.app.cli import main
+
+HERE = Path(__file__).parent
+ENV = {**os.environ, "PYOPENGL_PLATFORM": "egl"}
+#: what may differ between two runs of the same row: its wall time
+VOLATILE = {"wall_time_s"}
+
+
+def _spec(tmp: Path, runs: int, extra: str = "", name: str = "spec.toml") -> Path:
+    text = f"""
+runs = {runs}
+seed = 7
+task = "sim"
+base = "{HERE / "sweep_base.toml"}"
+{extra}
+[vary]
+start_rotation_z_deg = [0.0, 180.0]
+start_translation_m = [0.0, 0.6]
+pixel_noise_px = [0.0, 1.0]
+focal_error = [-0.2, 0.2]
+"""
+    p = tmp / name
+    p.write_text(text)
+    return p
+
+
+def _rows(folder: Path) -> list[dict]:
+    with open(folder / "results.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if k not in VOLATILE} for r in csv.DictReader(f)]
+
+
+def _cli(*args, timeout=120) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "vservo.servo.app.cli", "sweep", *map(str, args), "--no-progress"],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def _dask(*args) -> list[str]:
+    exe = Path(sys.executable).parent / "dask"
+    return [str(exe), *args] if exe.exists() else [sys.executable, "-m", "dask", *args]
+
+
+def _wait_for(cond, timeout: float, what: str) -> None:
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.1)
+
+
+def test_scheduler_and_two_workers_give_the_rows_of_one_local_worker(tmp_path):
+    spec = _spec(tmp_path, 60, "batch_size = 4")
+    sched_file = tmp_path / "scheduler.json"
+    procs = [
+        subprocess.Popen(
+            _dask("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file", sched_file),
+            env=ENV,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    try:
+        _wait_for(sched_file.exists, 60, "the dask scheduler")
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for _ in range(2):
+            procs.append(
+                subprocess.Popen(
+                    _dask(
+                        "worker",
+                        address,
+                        "--host",
+                        "127.0.0.1",
+                        "--nworkers",
+                        "1",
+                        "--nthreads",
+                        "1",
+                        "--no-dashboard",
+                        "--memory-limit",
+                        "2GiB",
+                    ),
+                    env=ENV,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        remote = _cli(spec, "--out", tmp_path / "remote", "--scheduler", address, "--json")
+        assert remote.returncode == 0, remote.stderr
+        s = json.loads(remote.stdout)
+        assert s["scheduler"] == address and s["workers"] >= 1
+        pids = set(s["worker_rss_mb"])
+        assert len(pids) == 2, f"both workers should have run batches, got {pids}"
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    local = _cli(spec, "--out", tmp_path / "local", "--workers", "1", "--json")
+    assert local.returncode == 0, local.stderr
+    assert json.loads(local.stdout)["workers"] == 1
+    rows_remote, rows_local = _rows(tmp_path / "remote"), _rows(tmp_path / "local")
+    assert [int(r["run"]) for r in rows_local] == list(range(60))
+    assert rows_remote == rows_local
+    # not a trivial sweep: some runs converge, some do not (rotations up to 180 deg)
+    conv = {r["converged"] for r in rows_local}
+    assert conv == {"0", "1"}, conv
+
+
+def test_a_killed_sweep_resumes_and_loses_only_the_runs_in_flight(tmp_path):
+    spec = _spec(tmp_path, 240, "batch_size = 3")
+    out = tmp_path / "sweep"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "vservo.servo.app.cli", "sweep", str(spec), "--out", str(out), "--workers", "1"],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    results = out / "results.csv"
+
+    def some_rows():
+        return results.exists() and results.read_text().count("\n") >= 1 + 15
+
+    try:
+        _wait_for(some_rows, 90, "the first rows")
+    finally:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait(timeout=20)
+    before = _rows(out)
+    assert 15 <= len(before) < 240, f"the kill came too late to test a resume ({len(before)} rows)"
+    # the torn last line, if any, is what the kill could have cut: every full row is kept
+    r = _cli(spec, "--out", out, "--workers", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["runs_done"] == 240
+    assert s["runs_this_call"] == 240 - len(before)
+    after = _rows(out)
+    assert [int(x["run"]) for x in after] == list(range(240))
+    by_run = {x["run"]: x for x in after}
+    for x in before:
+        assert by_run[x["run"]] == x
+    # the resumed rows are the rows an uninterrupted sweep gives (a fresh sweep of runs 0-29 ... of
+    # the same spec would take as long: compare with the same runs computed in this process)
+    from vservo.servo.app import load_sweep_spec, run_sweep_batch
+
+    fresh = run_sweep_batch(load_sweep_spec(spec), [0, 100, 239])
+    for row in fresh:
+        got = by_run[str(row["run"])]
+        assert got["converged"] == ("1" if row["converged"] else "0")
+        assert got["steps"] == str(row["steps"])
+        assert got["failure"] == row["failure"]
+        assert float(got["start_rotation_z_deg"]) == row["start_rotation_z_deg"]
+
+
+def test_a_run_that_raises_is_a_row_with_its_reason(tmp_path):
+    spec = tmp_path / "user.toml"
+    spec.write_text(
+        f'runs = 40\nseed = 3\ntask = "python"\nfunction = "{HERE / "user_task.py"}:run"\n[vary]\nx = [0.0, 1.0]\n'
+    )
+    out = tmp_path / "sweep"
+    r = _cli(spec, "--out", out, "--workers", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    rows = _rows(out)
+    assert len(rows) == 40
+    raised = [x for x in rows if float(x["x"]) > 0.9]
+    assert raised, "the seed should draw some x > 0.9"
+    for x in raised:
+        assert x["failure"] == "exception" and x["stop_rule"] == "exception" and x["converged"] == "0"
+        assert x["reason"].startswith("RuntimeError: x = ") and "out of this model's range" in x["reason"]
+    ok = [x for x in rows if float(x["x"]) <= 0.9]
+    assert all(x["failure"] in ("", "timeout") and x["reason"] == "ok" for x in ok)
+    s = json.loads(r.stdout)
+    assert s["failures"]["exception"] == len(raised)
+    assert s["converged"] == sum(float(x["x"]) < 0.5 for x in rows)
+
+
+def test_rows_do_not_depend_on_order_or_batches(tmp_path):
+    from vservo.servo.app import load_sweep_spec, run_sweep_batch
+
+    spec = load_sweep_spec(_spec(tmp_path, 20))
+    a = run_sweep_batch(spec, list(range(12)))
+    b = run_sweep_batch(spec, [11, 5, 0]) + run_sweep_batch(spec, [3])
+    strip = [{k: v for k, v in r.items() if k not in VOLATILE} for r in a]
+    by = {r["run"]: r for r in strip}
+    for r in b:
+        assert {k: v for k, v in r.items() if k not in VOLATILE} == by[r["run"]]
+    # a different spec seed draws other inputs
+    other = load_sweep_spec(_spec(tmp_path, 20, name="o.toml").parent / "o.toml")
+    assert run_sweep_batch(other, [0])[0]["start_rotation_z_deg"] == a[0]["start_rotation_z_deg"]
+    text = (tmp_path / "o.toml").read_text().replace("seed = 7", "seed = 8")
+    (tmp_path / "o.toml").write_text(text)
+    assert (
+        run_sweep_batch(load_sweep_spec(tmp_path / "o.toml"), [0])[0]["start_rotation_z_deg"]
+        != a[0]["start_rotation_z_deg"]
+    )
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("runs = 0\n", "key 'runs': expected an integer >= 1"),
+        ('runs = 5\ntask = "sim"\nbase = "nope.toml"\n', "key 'base': file not found"),
+        ('runs = 5\ntask = "teach"\nbase = "default"\n[vary]\nstart_x = [-9.0, 0.5]\n', "off the map"),
+        ('runs = 5\nbase = "BASE"\n[vary]\nstart_z = [0.0, 1.0]\n', "key 'vary.start_z'"),
+        ('runs = 5\nbase = "BASE"\n[vary]\nfocal_error = [0.3, 0.1]\n', "low <= high"),
+        ('runs = 5\nbase = "BASE"\n[vary]\ngain = [-1.0, 1.0]\n', "key 'vary.gain'"),
+        ('runs = 5\nbase = "BASE"\nshots = 3\n', "key 'shots': unknown"),
+    ],
+)
+def test_bad_spec_is_exit_2_naming_the_key(tmp_path, capsys, text, message):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text.replace("BASE", str(HERE / "sweep_base.toml")))
+    code = main(["sweep", str(spec), "--out", str(tmp_path / "o")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "o" / "results.csv").exists()
+
+
+def test_a_folder_of_another_spec_is_refused(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "spec.toml").write_text("runs = 1\n")
+    (out / "results.csv").write_text("run,seed\n0,1\n")
+    code = main(["sweep", str(_spec(tmp_path, 3)), "--out", str(out)])
+    assert code == 2
+    assert "holds the results of another spec" in capsys.readouterr().err
+    assert (out / "results.csv").read_text() == "run,seed\n0,1\n"
+
+
+@pytest.mark.render
+def test_teach_sweep_runs_rendered_teach_with_noise_and_focal_error(tmp_path):
+    spec = tmp_path / "teach.toml"
+    spec.write_text(
+        'runs = 2\nseed = 0\ntask = "teach"\nbase = "default"\n[teach]\nscheme = "ibvs"\nfeatures = "dots"\n'
+        "[vary]\nstart_x = [0.6, 0.7]\nstart_y = [-0.1, 0.1]\nstart_phi_deg = [-5.0, 5.0]\n"
+        "image_noise_std = [2.0, 2.0]\nfocal_error = [0.05, 0.05]\n"
+    )
+    r = _cli(spec, "--out", tmp_path / "o", "--workers", "1", "--json", timeout=600)
+    assert r.returncode == 0, r.stderr
+    rows = _rows(tmp_path / "o")
+    assert len(rows) == 2
+    for x in rows:
+        assert x["failure"] != "exception", x["reason"]
+        assert x["converged"] == "1", x
+        assert x["stop_rule"] in ("feature_threshold", "settled"), x
+        # a 5 % focal error biases the goal seen through the wrong intrinsics only a little
+        assert float(x["final_position_error_m"]) < 0.03
