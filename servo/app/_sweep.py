@@ -189,7 +189,7 @@ def run_sweep(
     _write_json(summary_path, {**base, "status": "running", "runs_done": len(done)})
     memory: dict[int, list[float]] = {}
     n_workers = 0
-    interrupted = False
+    interrupted: KeyboardInterrupt | None = None
     if todo:
         client, cluster = _client(workers, scheduler)
         try:
@@ -226,8 +226,8 @@ def run_sweep(
                         f.flush()
                         memory.setdefault(res["pid"], []).append(res["rss_mb"])
                         bar.update(len(res["rows"]))
-                except KeyboardInterrupt:
-                    interrupted = True
+                except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM turned into one by the CLI
+                    interrupted = exc
                 finally:
                     bar.close()
         finally:
@@ -264,6 +264,6 @@ def run_sweep(
         outputs.update(plots)
     summary["outputs"] = outputs
     _write_json(summary_path, summary)
-    if interrupted:
-        raise KeyboardInterrupt
+    if interrupted is not None:
+        raise interrupted
     return SweepResult(summary)

@@ -176,7 +176,7 @@ def summarize(spec: SweepSpec, rows: list[dict]) -> dict:
         "failures": _failures(cols["failure"][~conv]),
     }
     nb = int(spec.report.get("bins", DEFAULT_BINS))
-    per = {}
+    per: dict[str, list] = {}
     for key in spec.varied:
         per[key] = []
         for b in _bins(spec, key, nb):

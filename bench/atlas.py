@@ -1,0 +1,185 @@
+"""The robustness atlas: runs the atlas sweeps (data/sweeps/atlas-*.toml) and publishes their tables.
+
+    .venv/bin/python bench/atlas.py --run camera [--workers 2]   # 5 x 10^4 ideal-feature runs
+    .venv/bin/python bench/atlas.py --run teach                  # 8 rows x 500 rendered teach runs
+    .venv/bin/python bench/atlas.py --publish                    # docs/atlas.md + docs/atlas/*.png
+
+Each sweep goes to ``runs/atlas/<name>/`` and is resumable: run the same command again to go
+on where it stopped (``--deadline HH:MM`` stops a sweep with SIGTERM at that UTC time, and
+``--budget-min M`` each sweep after M minutes; their rows are kept and the published table says
+how many runs each holds). ``--publish`` reads each folder's
+``summary.json`` and ``results.csv`` and writes the markdown tables (success rate and Wilson 95 %
+interval, failures, the region of >= 99 % convergence and what happens outside it, final errors
+of the converged runs) and copies the basin maps and histograms.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from _common import parser
+
+ROOT = Path(__file__).resolve().parent.parent
+SPECS = ROOT / "data" / "sweeps"
+RUNS = ROOT / "runs" / "atlas"
+DOCS = ROOT / "docs"
+CAMERA = ["ibvs-current", "ibvs-desired", "ibvs-mean", "pbvs", "hybrid"]
+TEACH = [
+    "ibvs-dots",
+    "ibvs-tags",
+    "ibvs-lines",
+    "ibvs-regions",
+    "pbvs-tags",
+    "hybrid-tags",
+    "hybrid-keypoints",
+    "ibvs-keypoints",
+]
+
+
+def _run(kind: str, name: str, workers: int, deadline: _dt.datetime | None, budget_s: float | None = None) -> None:
+    spec = SPECS / f"atlas-{kind}-{name}.toml"
+    out = RUNS / f"{kind}-{name}"
+    cmd = ["nice", "-n", "10", sys.executable, "-m", "vservo.servo.app.cli", "sweep", str(spec), "--out", str(out)]
+    cmd += ["--workers", str(workers), "--no-progress", "--json"]
+    RUNS.mkdir(parents=True, exist_ok=True)
+    with open(RUNS / f"{kind}-{name}.json", "w") as fo, open(RUNS / f"{kind}-{name}.log", "a") as fe:
+        p = subprocess.Popen(cmd, stdout=fo, stderr=fe, env={**os.environ, "PYOPENGL_PLATFORM": "egl"})
+        t0 = time.monotonic()
+        while p.poll() is None:
+            if deadline and _dt.datetime.now(_dt.UTC) >= deadline:
+                p.send_signal(signal.SIGTERM)
+                p.wait()
+                raise SystemExit(f"deadline reached during {kind}-{name}: stopped (resumable)")
+            if budget_s and time.monotonic() - t0 > budget_s:
+                p.send_signal(signal.SIGTERM)  # this sweep's time is up: the next one gets its share
+                p.wait()
+                print(f"{kind}-{name}: time budget used, stopped (resumable)", flush=True)
+                return
+            time.sleep(2)
+
+
+def _pct(x) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}"
+
+
+def _ci(s) -> str:
+    lo, hi = s.get("success_rate_ci95", [None, None])
+    return f"{_pct(s.get('success_rate'))} % [{_pct(lo)}, {_pct(hi)}]"
+
+
+def _fails(f: dict) -> str:
+    return ", ".join(f"{k} {v}" for k, v in sorted(f.items(), key=lambda kv: -kv[1]) if k != "not_in_view") or "none"
+
+
+def _final_errors(folder: Path, key: str, scale: float) -> tuple[float, float]:
+    from vservo.servo.app import read_results
+
+    _, rows = read_results(folder / "results.csv")
+    v = np.array([float(r[key]) for r in rows if r["converged"] == "1" and r.get(key, "") not in ("", "nan")])
+    return (float(np.median(v) * scale), float(np.percentile(v, 95) * scale)) if v.size else (math.nan, math.nan)
+
+
+def _region(s: dict, units: dict) -> tuple[str, str]:
+    reg = s.get("region_99")
+    if not reg or not reg.get("best"):
+        return "none at this number of runs", "–"
+    b = reg["best"]
+    box = ", ".join(f"{k} ≤ {v:.3g}{units.get(k, '')}" for k, v in b["bounds"].items())
+    o = reg["outside"]
+    outside = f"{_ci(o)} of {o['runs']}; {_fails(o['failures'])}"
+    return f"{box} ({b['converged']}/{b['runs']}, lower bound {_pct(b['ci95_low'])} %)", outside
+
+
+def publish() -> None:
+    (DOCS / "atlas").mkdir(parents=True, exist_ok=True)
+    units = {
+        "start_rotation_z_deg": "°",
+        "start_orbit_deg": "°",
+        "start_translation_m": " m",
+        "image_noise_std": "",
+    }
+    lines = []
+    cam_rows, teach_rows, notes = [], [], []
+    for kind, names in (("camera", CAMERA), ("teach", TEACH)):
+        for name in names:
+            folder = RUNS / f"{kind}-{name}"
+            sj = folder / "summary.json"
+            if not sj.exists():
+                (cam_rows if kind == "camera" else teach_rows).append(f"| {name} | not run | | | | | |")
+                continue
+            s = json.loads(sj.read_text())
+            region, outside = _region(s, units)
+            if kind == "camera":
+                pm, p95 = _final_errors(folder, "final_position_error_m", 1e3)
+                rm, r95 = _final_errors(folder, "final_rotation_error_rad", 180 / math.pi)
+                cam_rows.append(
+                    f"| {name} | {s['runs_done']} ({s['not_in_view']} not in view) | {_ci(s)} | {_fails(s['failures'])} "
+                    f"| {region} | {outside} | {pm:.1f} / {p95:.1f} mm, {rm:.2f} / {r95:.2f}° |"
+                )
+            else:
+                pm, p95 = _final_errors(folder, "final_position_error_m", 1e3)
+                fm, f95 = _final_errors(folder, "final_error", 1.0)
+                wall = s.get("wall_time_s", math.nan)
+                teach_rows.append(
+                    f"| {name} | {s['runs_done']} of {s['runs']} | {_ci(s)} | {_fails(s['failures'])} "
+                    f"| {pm:.1f} / {p95:.1f} mm, {fm:.2f} / {f95:.2f} px | {wall / 60:.0f} min |"
+                )
+            for plot in ("basin", "errors", "failures"):
+                src = folder / f"{plot}.png"
+                if src.exists():
+                    shutil.copy(src, DOCS / "atlas" / f"{kind}-{name}-{plot}.png")
+            fi = s.get("region_99", {}).get("failing_inside") if s.get("region_99") else None
+            if fi:
+                notes.append(f"- {kind}-{name}: runs failing inside the region: {fi}")
+    lines += [
+        "| scheme | runs | success [95 % CI] | failures | region of ≥ 99 % (lower bound) | outside it | final error, converged (median / p95) |",
+        "|---|---|---|---|---|---|---|",
+        *cam_rows,
+        "",
+        "| row | runs done | success [95 % CI] | failures | final position / feature error, converged (median / p95) | wall time |",
+        "|---|---|---|---|---|---|",
+        *teach_rows,
+    ]
+    if notes:
+        lines += ["", *notes]
+    (DOCS / "atlas" / "tables.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main() -> None:
+    p = parser(__doc__)
+    p.add_argument("--run", choices=["camera", "teach", "all"])
+    p.add_argument("--only", help="comma-separated names (default: all of the kind)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--deadline", help="HH:MM UTC: stop (SIGTERM, resumable) at this time")
+    p.add_argument("--budget-min", type=float, help="stop each sweep after this many minutes (resumable)")
+    p.add_argument("--publish", action="store_true")
+    args = p.parse_args()
+    deadline = None
+    if args.deadline:
+        h, m = (int(x) for x in args.deadline.split(":"))
+        deadline = _dt.datetime.now(_dt.UTC).replace(hour=h, minute=m, second=0, microsecond=0)
+    if args.run:
+        kinds = ["camera", "teach"] if args.run == "all" else [args.run]
+        for kind in kinds:
+            names = CAMERA if kind == "camera" else TEACH
+            if args.only:
+                names = [n for n in names if n in args.only.split(",")]
+            for name in names:
+                _run(kind, name, args.workers, deadline, 60 * args.budget_min if args.budget_min else None)
+    if args.publish:
+        publish()
+
+
+if __name__ == "__main__":
+    main()
