@@ -110,7 +110,7 @@ def region(spec: SweepSpec, cols: dict, keys: list[str], served: np.ndarray) -> 
     grids = []
     for k in keys:
         p = params[k]
-        grids.append(np.linspace(p.low, p.high, REGION_GRID + 1)[1:])
+        grids.append(np.round(np.linspace(p.low, p.high, REGION_GRID + 1)[1:], 12))
     conv = cols["converged"]
     ok = []
     for bounds in itertools.product(*grids):

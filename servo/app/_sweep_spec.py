@@ -187,6 +187,11 @@ def load_sweep_spec(path) -> SweepSpec:
     vary_doc = doc.get("vary", {})
     if not isinstance(vary_doc, dict):
         raise _bad(path, "vary", "a table", vary_doc)
+    vary_doc = dict(vary_doc)
+    if "start_rotation_axis" in vary_doc:  # CLI.md writes the fixed axis among the varied keys
+        if "start_rotation_axis" in doc:
+            raise _bad(path, "vary.start_rotation_axis", "one start_rotation_axis (also given at the top)", "both")
+        doc = {**doc, "start_rotation_axis": vary_doc.pop("start_rotation_axis")}
     vary = tuple(_param(path, k, v) for k, v in vary_doc.items())
     fixed: dict[str, Any] = {}
     teach: dict[str, Any] = {}

@@ -268,3 +268,20 @@ def test_teach_sweep_runs_rendered_teach_with_noise_and_focal_error(tmp_path):
         assert x["stop_rule"] in ("feature_threshold", "settled"), x
         # a 5 % focal error biases the goal seen through the wrong intrinsics only a little
         assert float(x["final_position_error_m"]) < 0.03
+
+
+def test_start_rotation_about_a_given_axis_and_the_drawn_start(tmp_path):
+    from vservo.servo.app import load_sweep_spec, run_sweep_batch
+
+    p = tmp_path / "axis.toml"
+    p.write_text(
+        f'runs = 4\nseed = 2\nbase = "{HERE / "sweep_base.toml"}"\n[vary]\nstart_rotation_deg = [10.0, 80.0]\n'
+        "start_rotation_axis = [0.0, 0.0, 2.0]\n"
+    )
+    spec = load_sweep_spec(p)
+    assert spec.varied == ["start_rotation_deg"] and spec.fixed["start_rotation_axis"] == [0.0, 0.0, 1.0]
+    for row in run_sweep_batch(spec, range(4)):
+        # a rotation about the optical axis only: the start is the goal turned by the drawn angle
+        assert abs(row["start_angle_deg"] - row["start_rotation_deg"]) < 1e-9
+        assert row["start_offset_m"] < 1e-12
+        assert row["converged"] and row["stop_rule"] == "feature_threshold" and row["failure"] == ""
