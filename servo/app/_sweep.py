@@ -22,6 +22,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -144,14 +145,17 @@ def _client(workers: int | None, scheduler: str | None):
             raise ValueError(f"--scheduler: cannot reach a dask scheduler at {scheduler!r} ({exc})") from None
         return client, None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,  # no dashboard server
-        silence_logs=logging.ERROR,
-    )
+    with warnings.catch_warnings():
+        # the scheduler's HTTP routes (loopback only) take another port when 8787 is taken
+        warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,  # no dashboard
+            silence_logs=logging.ERROR,
+        )
     return Client(cluster), cluster
 
 
@@ -213,18 +217,23 @@ def run_sweep(
                 dynamic_ncols=True,
                 smoothing=0.1,
             )
-            with open(out / "results.csv", "a", newline="") as f:
-                w = csv.writer(f)
+            with open(out / "results.csv", "a", newline="") as f, open(out / "memory.csv", "a", newline="") as fm:
+                w, wm = csv.writer(f), csv.writer(fm)
                 if f.tell() == 0:
                     w.writerow(columns)
                     f.flush()
+                if fm.tell() == 0:
+                    wm.writerow(["worker_pid", "batch", "runs", "rss_mb"])
                 try:
                     for fut in as_completed(futures):
                         res = fut.result()
                         fut.release()
                         w.writerows(_format(r, columns) for r in res["rows"])
                         f.flush()
-                        memory.setdefault(res["pid"], []).append(res["rss_mb"])
+                        mem = memory.setdefault(res["pid"], [])
+                        mem.append(res["rss_mb"])
+                        wm.writerow([res["pid"], len(mem), len(res["rows"]), _cell(res["rss_mb"])])
+                        fm.flush()
                         bar.update(len(res["rows"]))
                 except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM turned into one by the CLI
                     interrupted = exc
@@ -258,6 +267,8 @@ def run_sweep(
         },
     }
     outputs = {"results": str(out / "results.csv"), "spec": str(out / "spec.toml"), "summary": str(summary_path)}
+    if (out / "memory.csv").exists():
+        outputs["memory"] = str(out / "memory.csv")  # resident memory of each worker after each batch
     if report and rows:
         rep, plots = write_report(spec, rows, out)
         summary.update(rep)

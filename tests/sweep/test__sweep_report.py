@@ -46,7 +46,13 @@ def test_region_is_the_box_that_converges():
     a, b = rng.random(20000), rng.random(20000)
     conv = ~((a > 0.6) & (b > 0.3))  # fails only where a > 0.6 and b > 0.3
     rows = [
-        {"run": str(i), "a": repr(float(x)), "b": repr(float(y)), "converged": "1" if c else "0", "failure": "" if c else "lost"}
+        {
+            "run": str(i),
+            "a": repr(float(x)),
+            "b": repr(float(y)),
+            "converged": "1" if c else "0",
+            "failure": "" if c else "lost",
+        }
         for i, (x, y, c) in enumerate(zip(a, b, conv))
     ]
     rep = summarize(_spec(), rows)
