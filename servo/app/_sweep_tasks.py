@@ -31,8 +31,6 @@ import dataclasses
 import importlib.util
 import math
 import os
-import shutil
-import tempfile
 import time
 import tomllib
 import traceback
@@ -324,7 +322,7 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
     """One rendered teach run from the drawn start, noise and calibration error."""
     from vservo.vision import Camera
 
-    from ._teach import TeachError, TeachOptions, run_teach
+    from ._teach import TeachOptions, run_teach
 
     scene = state["scene"]
     true_cam = scene.camera
@@ -339,23 +337,14 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
     opts = dict(teach_opts)
     if "odometry_noise" in inputs:
         opts["odometry_noise"] = float(inputs["odometry_noise"])
-    tmp = tempfile.mkdtemp(prefix="vservo-sweep-")
+    opt = TeachOptions(scene=run_scene, start=start, seed=seed, video=False, plots=False, progress=False, **opts)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
     try:
-        opt = TeachOptions(
-            scene=run_scene, out=Path(tmp), start=start, seed=seed, video=False, plots=False, progress=False, **opts
-        )
-        rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
         with _teach_world(true_cam, float(inputs.get("image_noise_std", 0.0)), rng):
-            try:
-                s = run_teach(opt)
-            except TeachError:
-                import json
-
-                s = json.loads((Path(tmp) / "summary.json").read_text())
+            result = run_teach(opt)  # no out: no files written
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
         scene._gl_scene = run_scene._gl_scene  # the GL scene built for the copy is the same scene's
-    s = s.to_dict() if hasattr(s, "to_dict") else s
+    s = result.to_dict()
     reason = str(s.get("reason", ""))
     stop_rule = str(s.get("stop_rule") or _teach_stop_rule(reason))
     conv = bool(s.get("converged"))

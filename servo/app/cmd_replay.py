@@ -66,13 +66,14 @@ def run(args) -> int:
         progress=not args.json,
         max_frames=args.max_frames,
     )
-    summary = run_replay(opt)
+    summary = run_replay(opt).to_dict()
     if args.json:
         emit_json(summary)
     else:
         print(
             f"replay: {summary['frames']} frames ({summary['frames_ok']} ok, {summary['frames_partial']} partial, "
-            f"{summary['frames_lost']} lost, {summary['frames_unreadable']} unreadable) at "
+            f"{summary['frames_lost']} lost, {summary['frames_stopped']} stopped, "
+            f"{summary['frames_unreadable']} unreadable) at "
             f"{summary['fps']:.0f} frames/s",
             file=sys.stderr,
         )

@@ -11,13 +11,15 @@ HELP = "teach by showing: approach with MPC, then servo on image features, in a 
 
 
 def add_arguments(p) -> None:
+    from vservo.servo.kinds import KINDS  # the registry names every kind (no list kept here)
+
     p.add_argument("--scene", default="default", help="built-in scene or scene TOML (default: default)")
     p.add_argument("--reference", help="reference image taken at the goal (default: rendered at the scene's goal)")
     p.add_argument("--start", help="start pose x,y,phi_deg (default: the scene's start)")
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
     p.add_argument(
         "--features",
-        choices=["dots", "tags", "lines", "regions", "keypoints"],
+        choices=list(KINDS),
         help="features to servo on (default: the scene's first kind: dots, tags, lines, regions, keypoints)",
     )
     p.add_argument("--out", required=True, help="run folder to write")
@@ -34,7 +36,6 @@ def add_arguments(p) -> None:
 
 
 def options_from_args(args, out: Path):
-    import cv2
 
     from vservo.scenes import load_scene
 
@@ -46,10 +47,12 @@ def options_from_args(args, out: Path):
         scene.check_pose(start, "--start")
     ref = None
     if args.reference:
-        img = cv2.imread(str(args.reference), cv2.IMREAD_COLOR)
-        if img is None:
-            raise UserError(f"--reference: cannot read an image from {args.reference!r}")
-        ref = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        from vservo.vision import InputError, read_image
+
+        try:
+            ref = read_image(args.reference, "--reference")  # the one image reader
+        except InputError as exc:
+            raise UserError(str(exc)) from None
     for name, val, lo in (("--dt", args.dt, 1e-3), ("--standoff", args.standoff, 0.0)):
         if not val >= lo:
             raise UserError(f"{name}: expected a number >= {lo}, got {val}")
@@ -70,6 +73,7 @@ def options_from_args(args, out: Path):
         seed=args.seed,
         save_frames=args.save_frames,
         video=not args.no_video,
+        plots=True,
         max_servo_steps=args.max_steps,
         progress=not args.json,
     )
@@ -79,7 +83,11 @@ def report(summary: dict, as_json: bool) -> int:
     if as_json:
         emit_json(summary)
     else:
-        state = "converged" if summary["converged"] else f"did not converge ({summary.get('reason', '')})"
+        state = (
+            f"converged ({summary.get('stop_rule', '')})"
+            if summary["converged"]
+            else f"did not converge ({summary.get('reason', '')})"
+        )
 
         def num(key, fmt, scale=1.0):
             v = summary.get(key)
@@ -98,13 +106,7 @@ def report(summary: dict, as_json: bool) -> int:
 
 
 def run(args) -> int:
-    from ._teach import TeachError, run_teach
+    from ._teach import run_teach
 
     opt = options_from_args(args, Path(args.out))
-    try:
-        summary = run_teach(opt)
-    except TeachError:
-        import json
-
-        summary = json.loads((Path(args.out) / "summary.json").read_text())
-    return report(summary, args.json)
+    return report(run_teach(opt).to_dict(), args.json)
