@@ -15,6 +15,10 @@ Public API::
 
     # one step of the pipeline on your own frames (the frame reader is vservo.vision.open_source)
     from vservo.servo.app import ServoConfig, StepState, build_reference, servo_step
+
+    # Monte Carlo sweeps (docs/atlas.md): a spec, then all its runs on dask, or some in this process
+    from vservo.servo.app import load_sweep_spec, run_sweep, run_sweep_batch
+    rows = run_sweep_batch(load_sweep_spec("data/sweeps/atlas-camera-pbvs.toml"), [0, 1, 2])
 """
 
 from __future__ import annotations
@@ -53,6 +57,14 @@ _EXPORTS = {
     "RecordedWorld": "_world",
     "SimWorld": "_world",
     "World": "_world",
+    "SweepResult": "_sweep",
+    "read_results": "_sweep",
+    "run_sweep": "_sweep",
+    "run_sweep_batch": "_sweep",
+    "wilson": "_sweep_report",
+    "Param": "_sweep_spec",
+    "SweepSpec": "_sweep_spec",
+    "load_sweep_spec": "_sweep_spec",
 }
 
 if TYPE_CHECKING:
@@ -71,6 +83,9 @@ if TYPE_CHECKING:
     from ._results import ReplayResult, TeachResult
     from ._runfolder import read_log
     from ._scenarios import ACCEPT, MATRIX, STARTS, XFAIL
+    from ._sweep import SweepResult, read_results, run_sweep, run_sweep_batch
+    from ._sweep_report import wilson
+    from ._sweep_spec import Param, SweepSpec, load_sweep_spec
     from ._teach import TeachOptions, reference_from_scene, run_teach, servo_config_for
     from ._world import RecordedWorld, SimWorld, World
 
@@ -113,4 +128,13 @@ __all__ = [
     "servo_config_for",
     "servo_phase",
     "servo_step",
+    # sweeps (issue 13)
+    "Param",
+    "SweepSpec",
+    "SweepResult",
+    "load_sweep_spec",
+    "run_sweep",
+    "run_sweep_batch",
+    "read_results",
+    "wilson",
 ]

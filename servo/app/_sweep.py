@@ -22,6 +22,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,7 +31,7 @@ from ._runfolder import _cell
 from ._sweep_spec import SweepSpec
 from ._sweep_tasks import COLUMNS, run_batch
 
-__all__ = ["SweepResult", "run_sweep", "read_results", "batch_size", "results_columns"]
+__all__ = ["SweepResult", "run_sweep", "run_sweep_batch", "read_results", "batch_size", "results_columns"]
 
 log = logging.getLogger("vservo")
 
@@ -75,6 +76,14 @@ def read_results(path) -> tuple[list[str], list[dict]]:
     header = next(reader)
     rows = [dict(zip(header, r)) for r in reader if len(r) == len(header)]
     return header, rows
+
+
+def run_sweep_batch(spec: SweepSpec, indices) -> list[dict]:
+    """The rows of runs ``indices`` of ``spec``, computed in this process (what a worker returns).
+
+    For checking or re-running single rows (a failing run's index from ``results.csv``).
+    """
+    return run_batch(spec.payload(), [int(i) for i in indices])["rows"]
 
 
 def _format(row: dict, columns: list[str]) -> list[str]:
@@ -136,14 +145,17 @@ def _client(workers: int | None, scheduler: str | None):
             raise ValueError(f"--scheduler: cannot reach a dask scheduler at {scheduler!r} ({exc})") from None
         return client, None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,  # no dashboard server
-        silence_logs=logging.ERROR,
-    )
+    with warnings.catch_warnings():
+        # the scheduler's HTTP routes (loopback only) take another port when 8787 is taken
+        warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,  # no dashboard
+            silence_logs=logging.ERROR,
+        )
     return Client(cluster), cluster
 
 
@@ -181,7 +193,7 @@ def run_sweep(
     _write_json(summary_path, {**base, "status": "running", "runs_done": len(done)})
     memory: dict[int, list[float]] = {}
     n_workers = 0
-    interrupted = False
+    interrupted: KeyboardInterrupt | None = None
     if todo:
         client, cluster = _client(workers, scheduler)
         try:
@@ -205,21 +217,26 @@ def run_sweep(
                 dynamic_ncols=True,
                 smoothing=0.1,
             )
-            with open(out / "results.csv", "a", newline="") as f:
-                w = csv.writer(f)
+            with open(out / "results.csv", "a", newline="") as f, open(out / "memory.csv", "a", newline="") as fm:
+                w, wm = csv.writer(f), csv.writer(fm)
                 if f.tell() == 0:
                     w.writerow(columns)
                     f.flush()
+                if fm.tell() == 0:
+                    wm.writerow(["worker_pid", "batch", "runs", "rss_mb"])
                 try:
                     for fut in as_completed(futures):
                         res = fut.result()
                         fut.release()
                         w.writerows(_format(r, columns) for r in res["rows"])
                         f.flush()
-                        memory.setdefault(res["pid"], []).append(res["rss_mb"])
+                        mem = memory.setdefault(res["pid"], [])
+                        mem.append(res["rss_mb"])
+                        wm.writerow([res["pid"], len(mem), len(res["rows"]), _cell(res["rss_mb"])])
+                        fm.flush()
                         bar.update(len(res["rows"]))
-                except KeyboardInterrupt:
-                    interrupted = True
+                except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM turned into one by the CLI
+                    interrupted = exc
                 finally:
                     bar.close()
         finally:
@@ -250,12 +267,14 @@ def run_sweep(
         },
     }
     outputs = {"results": str(out / "results.csv"), "spec": str(out / "spec.toml"), "summary": str(summary_path)}
+    if (out / "memory.csv").exists():
+        outputs["memory"] = str(out / "memory.csv")  # resident memory of each worker after each batch
     if report and rows:
         rep, plots = write_report(spec, rows, out)
         summary.update(rep)
         outputs.update(plots)
     summary["outputs"] = outputs
     _write_json(summary_path, summary)
-    if interrupted:
-        raise KeyboardInterrupt
+    if interrupted is not None:
+        raise interrupted
     return SweepResult(summary)
