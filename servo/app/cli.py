@@ -33,7 +33,14 @@ def _load(name: str):
     return importlib.import_module(f".cmd_{name}", __package__)
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+def build_parser(only: str | None | bool = True) -> tuple[argparse.ArgumentParser, dict]:
+    """The parser and the command modules.
+
+    ``only``: ``True`` (default) adds every command's arguments; a command name adds that
+    command's only, and ``None`` none (the other subcommands are listed with their help line):
+    ``add_arguments`` may import what its choices need (a registry, a library), which a start
+    of ``vservo --help`` or of another command should not pay for.
+    """
     parser = argparse.ArgumentParser(
         prog="vservo",
         description="Visual servoing for wheeled mobile robots: teach by showing, approach, servo.",
@@ -44,13 +51,24 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     for name in COMMANDS:
         mod = _load(name)
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
-        mod.add_arguments(p)
+        if only is True or only == name:
+            mod.add_arguments(p)
         modules[name] = mod
     return parser, modules
 
 
+def _command_in(argv) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is one), or None."""
+    for word in sys.argv[1:] if argv is None else argv:
+        if word in COMMANDS:
+            return word
+        if not word.startswith("-"):
+            return None
+    return None
+
+
 def main(argv=None) -> int:
-    parser, modules = build_parser()
+    parser, modules = build_parser(only=_command_in(argv))
     args = parser.parse_args(argv)
     setup_logging(getattr(args, "verbose", False))
     if not args.command:

@@ -5,10 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import cv2
 import numpy as np
-
-from vservo.vision import InputError, read_image
 
 from ._cliutil import UserError, add_json_flag, emit_json
 
@@ -40,6 +37,8 @@ def add_arguments(p) -> None:
 
 def _read_image(path: str, name: str) -> np.ndarray:
     """RGB image through the reader every command uses (vision.read_image: EXIF orientation applied)."""
+    from vservo.vision import InputError, read_image  # here, not at start-up (OpenCV)
+
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{name} {path}: file not found")
@@ -244,6 +243,8 @@ def _annotation_scale(shape) -> float:
 
 
 def _annotate(img, meas, ref_meas, path) -> None:
+    import cv2  # here, not at start-up
+
     if img.ndim == 2:
         vis = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     elif img.shape[2] == 4:

@@ -10,8 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from vservo.control import DiffDrive, InfeasibleProfile, load_path, velocity_profile
-
 from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json
 
 HELP = "time-optimal velocity profile along a path (CSV x,y[,u] samples or TOML waypoints)"
@@ -33,6 +31,8 @@ def add_arguments(p) -> None:
 
 
 def _parse_wheel(text):
+    from vservo.control import DiffDrive  # the library loads when a command runs, not at start-up
+
     if text is None:
         return None
     try:
@@ -97,6 +97,8 @@ def plot_profile(profile, file) -> None:
 
 
 def run(args) -> int:
+    from vservo.control import InfeasibleProfile, load_path, velocity_profile
+
     wheel = _parse_wheel(args.wheel)
     if not Path(args.path).is_file():
         raise UserError(f"--path: no such file {args.path!r}")

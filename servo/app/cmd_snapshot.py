@@ -5,8 +5,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import cv2
-
 from ._cliutil import UserError, add_json_flag, emit_json, parse_pose, parse_size
 
 HELP = "render the robot camera's image at a pose, with the projected ground truth"
@@ -36,6 +34,8 @@ def truth_json(truth: dict) -> dict:
 
 
 def run(args) -> int:
+    import cv2  # here, not at start-up
+
     from vservo.scenes import load_scene, render
     from vservo.vision import save_camera
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vservo.control import BUILTIN_TRAJECTORIES, builtin_trajectory, load_trajectory_csv, make_tracker, track
+from vservo.control import BUILTIN_TRAJECTORIES  # the library itself loads in run()
 
 from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json, parse_pose
 
@@ -125,6 +125,8 @@ def _write_log(res, file) -> None:
 
 
 def run(args) -> int:
+    from vservo.control import builtin_trajectory, load_trajectory_csv, make_tracker, track
+
     if args.horizon < 1:
         raise UserError(f"--horizon: expected an integer >= 1, got {args.horizon}")
     if args.ts is not None and not args.ts > 0:
