@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -185,8 +186,8 @@ def _inner_checks(k_in: Mat, h_in: Mat, k_end: Vec, ar: float) -> tuple[list, li
     |kappa| is at most the cell end's is implied by the end's ellipse (smaller w times smaller
     |kappa|): ``flag[c]`` marks the cells with a sample above their end's |kappa|.
     """
-    flag = (k_in > k_end[:, None]).any(axis=1)
-    return flag.tolist(), (k_in / ar).ravel().tolist(), h_in.ravel().tolist()
+    flag = cast(list, (k_in > k_end[:, None]).any(axis=1).tolist())
+    return flag, (k_in / ar).ravel().tolist(), h_in.ravel().tolist()
 
 
 @dataclass(frozen=True, eq=False)

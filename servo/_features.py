@@ -14,7 +14,7 @@ differences of the real projection under ``exp(eps e_i)``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
 
 import numpy as np
@@ -588,6 +588,9 @@ class FeatureSet:
     # None means "all valid" / "unit weights"; __post_init__ replaces it with the tuple
     valid: tuple = None  # type: ignore[assignment]
     weights: tuple = None  # type: ignore[assignment]
+    # the all-points fast path (set in __post_init__): (x, y, Z) per point and the row weights
+    _pts: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _wrows: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         feats = tuple(self.features)
@@ -697,9 +700,9 @@ class FeatureSet:
     def interaction(self, mask=None) -> Mat:
         """Stacked weighted ``L`` (K, 6)."""
         mask = self.valid if mask is None else mask
-        if self._pts is not None:
-            P = self._pts
-            L = self._wrows[:, None] * point_interaction(P[:, 0], P[:, 1], P[:, 2])
+        P, wr = self._pts, self._wrows
+        if P is not None and wr is not None:
+            L = wr[:, None] * point_interaction(P[:, 0], P[:, 1], P[:, 2])
             rows = self._rows(mask)
             return L if rows is None else L[rows]
         parts = [w[:, None] * f.interaction() for f, w, ok in zip(self.features, self.weights, mask) if ok]

@@ -116,8 +116,8 @@ class Camera:
 
     # computed once in __post_init__ (the class is frozen): project() asks on every call
     _distorted: bool = field(default=False, init=False, repr=False, compare=False)
-    _f: np.ndarray = field(default=None, init=False, repr=False, compare=False)  # type: ignore[assignment]
-    _c: np.ndarray = field(default=None, init=False, repr=False, compare=False)  # type: ignore[assignment]
+    _f: np.ndarray = field(default_factory=lambda: np.ones(2), init=False, repr=False, compare=False)
+    _c: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False, repr=False, compare=False)
 
     @property
     def size(self) -> tuple[int, int]:
