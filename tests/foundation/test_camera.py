@@ -83,3 +83,26 @@ def test_camera_rejects_bad_values():
         Camera(500, 500, 320, 240, 0, 480)
     with pytest.raises(ValueError, match="Camera.dist"):
         Camera(500, 500, 320, 240, 640, 480, (0.1, 0.2, 0.3))
+
+
+def test_project_fast_path_equals_the_general_model():
+    """The pinhole shortcut of Camera.project against OpenCV's projectPoints, with points behind."""
+    import cv2
+
+    rng = np.random.default_rng(4)
+    P = rng.uniform(-1, 1, (50, 3)) + [0, 0, 2.0]
+    P[::7, 2] = -0.5  # behind the camera
+    P[3, 2] = 0.0
+    for dist in ((), (0.05, -0.01, 0.001, 0.0005)):
+        cam = Camera(500.0, 480.0, 320.0, 240.0, 640, 480, dist)
+        uv, Z = cam.project(P)
+        np.testing.assert_array_equal(Z, P[:, 2])
+        front = P[:, 2] > 0
+        assert np.isnan(uv[~front]).all() and np.isfinite(uv[front]).all()
+        ref, _ = cv2.projectPoints(P[front], np.zeros(3), np.zeros(3), cam.K, np.array(dist) if dist else None)
+        np.testing.assert_allclose(uv[front], ref.reshape(-1, 2), atol=1e-9)
+    # all in front: the shortcut, the same numbers
+    cam = Camera(500.0, 480.0, 320.0, 240.0, 640, 480)
+    uv, _ = cam.project(P[P[:, 2] > 0])
+    Q = P[P[:, 2] > 0]
+    np.testing.assert_allclose(uv, np.column_stack([500 * Q[:, 0] / Q[:, 2] + 320, 480 * Q[:, 1] / Q[:, 2] + 240]))
