@@ -324,13 +324,15 @@ def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: flo
     above = prof > mid[..., None]
     ch = above[..., 1:] != above[..., :-1]
     # the change nearest the profile centre: largest weight K - |j - centre| where it changes
-    centre = (half / _PROFILE_STEP - 0.5)[:, None, None]
-    jj = np.argmax(ch * (K - np.abs(np.arange(K - 1)[None, None, :] - centre)), axis=2)  # (M, r)
+    centre = (half / _PROFILE_STEP - 0.5)[:, None]
+    wgt = (K - np.abs(np.arange(K - 1)[None, :] - centre)).astype(np.float32)[:, None, :]  # (M, 1, K-1) > 0
+    score = ch * wgt
+    jj = np.argmax(score, axis=2)  # (M, r)
+    crossed = np.take_along_axis(score, jj[..., None], axis=2)[..., 0] > 0
     flat = (np.arange(M * r) * K).reshape(M, r) + jj
     pf = prof.reshape(-1)
     p0 = pf[flat] - mid
     den = p0 - (pf[flat + 1] - mid)  # non-zero where the profile crosses mid between j and j+1
-    crossed = ch.any(axis=2)
     off = -half[:, None] + _PROFILE_STEP * (jj + p0 / np.where(crossed, den, 1.0))
     ok = ((hi - lo) > min_step) & crossed & (np.abs(off) < half[:, None])
     return np.where(ok, off, 0.0), ok
