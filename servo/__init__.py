@@ -66,6 +66,7 @@ from ._laws import (
     SwitchingIBVSPBVS,
     continuous_start,
     pinv_checked,
+    posture_command,
     robot_pose_error,
     stability_margin,
 )
@@ -79,6 +80,7 @@ from ._luminance import (
     texture_homography,
     warp_texture,
 )
+from ._pan import PAN_DEMO_TARGET, PanRunResult, simulate_pan_visibility
 from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
 from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
 from ._tasks import (
@@ -160,6 +162,10 @@ __all__ = [
     "joint_limit_task",
     "wheel_speed_task",
     "visibility_task",
+    "PAN_DEMO_TARGET",
+    "PanRunResult",
+    "posture_command",
+    "simulate_pan_visibility",
     # robots
     "FreeCamera",
     "camera_jacobian",

@@ -38,6 +38,7 @@ __all__ = [
     "PosturePBVS",
     "SwitchingIBVSPBVS",
     "robot_pose_error",
+    "posture_command",
 ]
 
 
@@ -284,6 +285,20 @@ def robot_pose_error(cdTc: SE3, rTc: SE3) -> tuple[float, float, float]:
     return float(rdTr[0, 3]), float(rdTr[1, 3]), math.atan2(rdTr[1, 0], rdTr[0, 0])
 
 
+def posture_command(x: float, y: float, phi: float, gamma=0.5, k=1.0, h=1.0) -> tuple[float, float]:
+    r"""Aicardi et al. (1995) posture law: ``(v, ω)`` from the robot pose ``(x, y, φ)`` in the goal frame.
+
+    ``ρ = |(x, y)|``, ``θ = atan2(-y, -x)``, ``α = θ - φ``;
+    :math:`v = \gamma\cos\alpha\,\rho`,
+    :math:`\omega = k\alpha + \gamma\frac{\cos\alpha\sin\alpha}{\alpha}(\alpha + h\theta)`.
+    """
+    rho = math.hypot(x, y)
+    theta = math.atan2(-y, -x) if rho > 1e-12 else 0.0
+    alpha = wrap_angle(theta - phi)
+    sinc = math.sin(alpha) / alpha if abs(alpha) > 1e-9 else 1.0
+    return gamma * math.cos(alpha) * rho, k * alpha + gamma * math.cos(alpha) * sinc * (alpha + h * theta)
+
+
 @dataclass(frozen=True, eq=False)
 class PosturePBVS:
     r"""PBVS for the unicycle: the estimated pose error drives a posture controller.
@@ -316,13 +331,7 @@ class PosturePBVS:
         cdTc[:3, :3] = f.R
         cdTc[:3, 3] = f.t
         x, y, phi = robot_pose_error(cdTc, self.rTc)
-        rho = math.hypot(x, y)
-        theta = math.atan2(-y, -x) if rho > 1e-12 else 0.0
-        alpha = wrap_angle(theta - phi)
-        sinc = math.sin(alpha) / alpha if abs(alpha) > 1e-9 else 1.0
-        v = self.gamma * math.cos(alpha) * rho
-        w = self.k * alpha + self.gamma * math.cos(alpha) * sinc * (alpha + self.h * theta)
-        q = np.array([v, w])
+        q = np.array(posture_command(x, y, phi, self.gamma, self.k, self.h))
         e = np.array([x, y, phi])
         n = float(np.linalg.norm(e))
         return ServoStep(

@@ -24,31 +24,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from vservo.control import CameraMount, DiffDrive
-from vservo.vision import Camera, inv_T, make_T, rot_z, wrap_angle
+from vservo.vision import Camera, inv_T, make_T, rot_z
 
 from ._features import point_interaction
+from ._laws import posture_command
 from ._robots import camera_jacobian
 from ._tasks import joint_limit_task, prioritized
 
-__all__ = ["PanRunResult", "simulate_pan_visibility", "posture_command"]
+__all__ = ["PAN_DEMO_TARGET", "PanRunResult", "simulate_pan_visibility"]
 
 #: the wall target of the demonstration: a 0.2 m square 0.7 m ahead of the goal, world frame
-WALL_POINTS = np.array([[2.997, 0.1, 0.2], [2.997, -0.1, 0.2], [2.997, -0.1, 0.4], [2.997, 0.1, 0.4]])
+PAN_DEMO_TARGET = np.array([[2.997, 0.1, 0.2], [2.997, -0.1, 0.2], [2.997, -0.1, 0.4], [2.997, 0.1, 0.4]])
 GOAL = np.array([2.3, 0.0, 0.0])
-
-
-def posture_command(x: float, y: float, phi: float, gamma=0.5, k=1.0, h=1.0) -> tuple[float, float]:
-    r"""Aicardi et al. (1995) posture law on the robot pose ``(x, y, φ)`` in the goal frame.
-
-    ``ρ = |(x, y)|``, ``θ = atan2(-y, -x)``, ``α = θ - φ``;
-    :math:`v = \gamma\cos\alpha\,\rho`, :math:`\omega = k\alpha + \gamma\frac{\cos\alpha\sin\alpha}{\alpha}(\alpha + h\theta)`
-    (the law of :class:`PosturePBVS`, on the robot's pose rather than the camera's).
-    """
-    rho = math.hypot(x, y)
-    theta = math.atan2(-y, -x) if rho > 1e-12 else 0.0
-    alpha = wrap_angle(theta - phi)
-    sinc = math.sin(alpha) / alpha if abs(alpha) > 1e-9 else 1.0
-    return gamma * math.cos(alpha) * rho, k * alpha + gamma * math.cos(alpha) * sinc * (alpha + h * theta)
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,14 +85,14 @@ def simulate_pan_visibility(
     )
     q = np.array(list(start) + ([0.0] if pan else []), dtype=float)
     goal_q = np.array(list(GOAL) + ([0.0] if pan else []))
-    P_goal = (WALL_POINTS - robot.camera_pose(goal_q)[:3, 3]) @ robot.camera_pose(goal_q)[:3, :3]
+    P_goal = (PAN_DEMO_TARGET - robot.camera_pose(goal_q)[:3, 3]) @ robot.camera_pose(goal_q)[:3, :3]
     xg_star = float(np.mean(P_goal[:, 0] / P_goal[:, 2]))
     wTg = make_T(rot_z(GOAL[2]), [GOAL[0], GOAL[1], 0.0])
     hist: dict = {"q": [], "centroid_px": [], "min_border_px": [], "command": []}
     reason, steps, min_border, max_pan = "max_steps", max_steps, math.inf, 0.0
     for k in range(max_steps + 1):
         wTc = robot.camera_pose(q)
-        P_c = (WALL_POINTS - wTc[:3, 3]) @ wTc[:3, :3]
+        P_c = (PAN_DEMO_TARGET - wTc[:3, 3]) @ wTc[:3, :3]
         uv, Z = cam.project(P_c)
         border = float(
             np.min(np.minimum.reduce([uv[:, 0], cam.width - 1 - uv[:, 0], uv[:, 1], cam.height - 1 - uv[:, 1]]))

@@ -6,12 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from vservo.control import CameraMount, DiffDrive
 from vservo.servo import (
+    PAN_DEMO_TARGET,
     RedundantLaw,
     camera_jacobian,
     joint_limit_task,
@@ -19,19 +20,22 @@ from vservo.servo import (
     null_space_projector,
     point_interaction,
     prioritized,
+    simulate_pan_visibility,
     switching_weight,
     visibility_task,
     wheel_speed_task,
 )
-from vservo.servo._pan import WALL_POINTS, simulate_pan_visibility
 from vservo.vision import exp_twist, inv_T, make_T, thetau_to_R
 
 finite = st.floats(-3, 3, allow_nan=False)
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(J=arrays(float, (3, 5), elements=finite), e=arrays(float, 3, elements=finite))
 def test_projector_properties(J, e):
+    sv = np.linalg.svd(J, compute_uv=False)
+    # a clear numerical rank (the projector of a matrix at its rank threshold is ill-defined)
+    assume(sv[0] > 1e-6 and np.all((sv > 1e-4 * sv[0]) | (sv < 1e-12 * sv[0])))
     P = null_space_projector(J)
     np.testing.assert_allclose(J @ P, 0.0, atol=1e-9 * max(1.0, np.abs(J).max()))
     np.testing.assert_allclose(P @ P, P, atol=1e-9)
@@ -105,7 +109,7 @@ def test_classical_secondary_task_leaves_the_main_task_rate_unchanged():
 # --------------------------------------------------------------------------- pan robot, large projection
 def _pan_task(q, robot):
     wTc = robot.camera_pose(q)
-    P = (WALL_POINTS - wTc[:3, 3]) @ wTc[:3, :3]
+    P = (PAN_DEMO_TARGET - wTc[:3, 3]) @ wTc[:3, :3]
     xy = P[:, :2] / P[:, 2:]
     return xy.reshape(-1), point_interaction(xy[:, 0], xy[:, 1], P[:, 2]) @ camera_jacobian(robot, q)
 
