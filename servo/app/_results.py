@@ -84,6 +84,8 @@ class ReplayResult:
     n_reference_features: int
     stop_rule: str = ""
     first_converged_frame: int | None = None
+    #: frames after the hold ran out (step status ``stop``; logged ``lost``), not in frames_lost
+    frames_stopped: int = 0
     outputs: dict = field(default_factory=dict)
     status: str = "done"
     interrupted: bool = False
