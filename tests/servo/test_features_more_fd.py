@@ -275,3 +275,35 @@ def test_bad_values_are_refused():
         DepthFeature(0.0, 0.0, 1.0, 0.0)
     with pytest.raises(ValueError, match="depths"):
         LuminanceFeature([1.0], [0.0], [0.0], [0.0], [0.0], [-1.0])
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(rq=robot_and_state())
+def test_luminance_through_the_unicycle_matches_finite_differences(rq):
+    """``L_I cJq`` against the change of I at fixed pixels under the robot's own motion."""
+    robot, q = rq
+    # the textured plane z_t = 0 on a wall 2 m ahead, facing the robot
+    wTt = make_T(np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]]), [2.5, 0.0, 0.3])
+    g = np.linspace(-0.2, 0.2, 4)
+    xy = np.array([(a, b) for a in g for b in g])
+
+    def image(wTc):
+        return _image_at(inv_T(wTt) @ wTc, xy)
+
+    T = inv_T(wTt) @ robot.camera_pose(q)
+    d_w = np.column_stack([xy, np.ones(len(xy))]) @ T[:3, :3].T
+    Z = -T[2, 3] / d_w[:, 2]
+    assume(np.all(Z > 0.3))
+    h = 1e-6
+    Ix = (_image_at(T, xy + [h, 0]) - _image_at(T, xy - [h, 0])) / (2 * h)
+    Iy = (_image_at(T, xy + [0, h]) - _image_at(T, xy - [0, h])) / (2 * h)
+    f = LuminanceFeature(_image_at(T, xy), Ix, Iy, xy[:, 0], xy[:, 1], Z)
+    cols = []
+    for i in range(robot.dof):
+        u = np.zeros(robot.dof)
+        u[i] = 1.0
+        d = image(robot.camera_pose(robot.step(q, u, EPS))) - image(robot.camera_pose(robot.step(q, -u, EPS)))
+        cols.append(d / (2 * EPS))
+    L_fd = np.array(cols).T
+    L = f.interaction() @ camera_jacobian(robot, q)
+    assert np.max(np.abs(L - L_fd)) / max(1.0, np.max(np.abs(L_fd))) <= 1e-5

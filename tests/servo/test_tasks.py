@@ -164,6 +164,28 @@ def test_joint_limit_and_visibility_tasks_values():
         joint_limit_task([0.0], 1.0, -1.0, [2], 3)
 
 
+def test_visibility_row_matches_finite_differences():
+    """The centroid row ``J_2 = mean(L_x) cJq`` of the pan demo against the centroid's change
+    under the robot's motion (wheels and pan)."""
+    robot = DiffDrive(r=0.05, b=0.3, omega_wheel_max=np.inf, mount=CameraMount((0.1, 0.0, 0.3)), pan_joint=True)
+    q = np.array([1.6, 0.2, 0.1, -0.3])
+
+    def xg(q_):
+        wTc = robot.camera_pose(q_)
+        P = (PAN_DEMO_TARGET - wTc[:3, 3]) @ wTc[:3, :3]
+        return float(np.mean(P[:, 0] / P[:, 2]))
+
+    s, J = _pan_task(q, robot)
+    J2 = J[0::2].mean(axis=0)
+    eps = 1e-6
+    fd = []
+    for i in range(3):
+        u = np.zeros(3)
+        u[i] = 1.0
+        fd.append((xg(robot.step(q, u, eps)) - xg(robot.step(q, -u, eps))) / (2 * eps))
+    np.testing.assert_allclose(J2, fd, rtol=1e-6, atol=1e-9)
+
+
 # --------------------------------------------------------------------------- the pan robot demo
 STARTS = [(1.3, 0.6, 0.0), (1.5, -0.5, 0.2), (1.4, 0.7, -0.2)]
 
