@@ -62,6 +62,22 @@ ACCEPT = {
         "heading_deg": 0.5,
         "feature_px": {"feature_threshold": 0.79, "settled": 0.9},
     },
+    # the disk's ellipse: as regions (measured 1.0-3.1 mm, 0.03-0.25 deg, 0.23-0.24 px at the stop)
+    "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
+    # frame corners from edge intersections: two of three starts settle at 0.32-0.34 px
+    # (measured 0.42-3.1 mm, 0.03-0.21 deg, 0.17-0.34 px)
+    "ibvs-segments": {
+        "position_m": 0.005,
+        "heading_deg": 0.5,
+        "feature_px": {"feature_threshold": 0.27, "settled": 0.8},
+    },
+    # photometric: the lateral offset the poster localization leaves at the handoff stays
+    # (measured 2.6-5.3 mm, 0.08-0.28 deg, 0.20-0.29 px of ECC misalignment at the stop)
+    "ibvs-luminance": {
+        "position_m": 0.01,
+        "heading_deg": 0.5,
+        "feature_px": {"feature_threshold": 0.295, "settled": 0.9},
+    },
 }
 
 #: (row, start index) -> why the row fails from that start (tests: xfail(strict=True); README)
