@@ -32,7 +32,7 @@ __all__ = ["LUMINANCE", "Luminance"]
 GRID, GRID_MARGIN_PX = (16, 12), 16.0
 #: a grid point is on the target when it is this far inside its outline at the goal [px]
 TARGET_MARGIN_PX = 12.0
-#: every this many pixels of the ROI in u and v (a 4x4 sub-sampling keeps ~5000 rows at 640x480)
+#: every this many pixels of the ROI in u and v (a few thousand rows at 640x480: enough, and cheap)
 ROI_STEP_PX = 4
 #: blur of the images before the gradients [px]: the servo starts 0.3 m out (the handoff), where a
 #: sharp image linearizes badly; measured from that handoff: 95 steps at 8 px, 157 at 4 px
