@@ -64,8 +64,8 @@ ACCEPT = {
     },
     # the disk's ellipse: as regions (measured 1.0-3.1 mm, 0.03-0.25 deg, 0.23-0.24 px at the stop)
     "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
-    # frame corners from edge intersections: two of three starts settle at 0.32-0.34 px
-    # (measured 0.42-3.1 mm, 0.03-0.21 deg, 0.17-0.34 px)
+    # frame corners from edge intersections: two of three starts settle at 0.32 px
+    # (measured 0.42-2.4 mm, 0.03-0.16 deg, 0.17-0.32 px)
     "ibvs-segments": {
         "position_m": 0.005,
         "heading_deg": 0.5,
