@@ -26,74 +26,83 @@ plane_ABC=...)`` (polygon) or ``(xy, Z=...)`` (point set), ``PoseFeature`` (PBVS
 ``FastPointIBVS``.
 """
 
-from ._errors import FeatureLost, ServoError, SingularInteraction, StabilityWarning
-from ._estimation import L_CHOICES, DepthFromMotion, broyden_update, depth_from_motion, depth_from_pose
-from ._fast import FastPointIBVS
-from ._features import (
-    MOMENT_COMPONENTS,
-    Feature,
-    FeatureSet,
-    Hybrid25DFeature,
-    LineFeature,
-    MomentFeature,
-    PointFeature,
-    PoseFeature,
-    plane_inverse_depth,
-    point_interaction,
-    point_set_moments,
-    polygon_moments,
-    thetau_interaction,
-)
-from ._features_more import (
-    DepthFeature,
-    EllipseFeature,
-    Point3DFeature,
-    PolarPointFeature,
-    SegmentFeature,
-    VanishingPointFeature,
-    circle_conic,
-    ellipse_from_conic,
-    ellipse_moments,
-    vanishing_point_of_lines,
-)
-from ._laws import (
-    IBVS,
-    PBVS,
-    AdaptiveGain,
-    Hybrid25D,
-    PosturePBVS,
-    ServoStep,
-    SwitchingIBVSPBVS,
-    continuous_start,
-    pinv_checked,
-    posture_command,
-    robot_pose_error,
-    stability_margin,
-)
-from ._luminance import (
-    LuminanceFeature,
-    PhotometricLaw,
-    PhotometricState,
-    image_gradients,
-    luminance_feature,
-    roi_pixels,
-    texture_homography,
-    warp_texture,
-)
-from ._pan import PAN_DEMO_TARGET, PanRunResult, simulate_pan_visibility
-from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
-from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
-from ._tasks import (
-    RedundantLaw,
-    TaskStep,
-    joint_limit_task,
-    large_projection_operator,
-    null_space_projector,
-    prioritized,
-    switching_weight,
-    visibility_task,
-    wheel_speed_task,
-)
+from typing import TYPE_CHECKING
+
+from vservo.vision._lazy import attach
+
+# The public names, one list: imported for type checkers here, and on first use at run time
+# (PEP 562 __getattr__ below), so importing the package loads no submodule yet.
+if TYPE_CHECKING:
+    from ._errors import FeatureLost, ServoError, SingularInteraction, StabilityWarning
+    from ._estimation import L_CHOICES, DepthFromMotion, broyden_update, depth_from_motion, depth_from_pose
+    from ._fast import FastPointIBVS
+    from ._features import (
+        MOMENT_COMPONENTS,
+        Feature,
+        FeatureSet,
+        Hybrid25DFeature,
+        LineFeature,
+        MomentFeature,
+        PointFeature,
+        PoseFeature,
+        plane_inverse_depth,
+        point_interaction,
+        point_set_moments,
+        polygon_moments,
+        thetau_interaction,
+    )
+    from ._features_more import (
+        DepthFeature,
+        EllipseFeature,
+        Point3DFeature,
+        PolarPointFeature,
+        SegmentFeature,
+        VanishingPointFeature,
+        circle_conic,
+        ellipse_from_conic,
+        ellipse_moments,
+        vanishing_point_of_lines,
+    )
+    from ._laws import (
+        IBVS,
+        PBVS,
+        AdaptiveGain,
+        Hybrid25D,
+        PosturePBVS,
+        ServoStep,
+        SwitchingIBVSPBVS,
+        continuous_start,
+        pinv_checked,
+        posture_command,
+        robot_pose_error,
+        stability_margin,
+    )
+    from ._luminance import (
+        LuminanceFeature,
+        PhotometricLaw,
+        PhotometricState,
+        image_gradients,
+        luminance_feature,
+        roi_pixels,
+        texture_homography,
+        warp_texture,
+    )
+    from ._pan import PAN_DEMO_TARGET, PanRunResult, simulate_pan_visibility
+    from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
+    from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
+    from ._tasks import (
+        RedundantLaw,
+        TaskStep,
+        joint_limit_task,
+        large_projection_operator,
+        null_space_projector,
+        prioritized,
+        switching_weight,
+        visibility_task,
+        wheel_speed_task,
+    )
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     # errors
@@ -151,6 +160,7 @@ __all__ = [
     "stability_margin",
     "continuous_start",
     "robot_pose_error",
+    "posture_command",
     "FastPointIBVS",
     # tasks
     "RedundantLaw",
@@ -164,7 +174,6 @@ __all__ = [
     "visibility_task",
     "PAN_DEMO_TARGET",
     "PanRunResult",
-    "posture_command",
     "simulate_pan_visibility",
     # robots
     "FreeCamera",
