@@ -18,10 +18,24 @@ from ._scene import (
     line_rho_theta,
     load_scene,
     polygon_area_centroid,
+    robot_from_fields,
     scene_from_dict,
 )
 from ._spec import SceneError
-from ._targets import TARGET_TYPES, Checker, Dots, Frame, Poster, Region, Tag, Tape, Target
+from ._targets import (
+    TARGET_TYPES,
+    Checker,
+    Dots,
+    Frame,
+    Poster,
+    Region,
+    Tag,
+    Tape,
+    Target,
+    TargetSet,
+    load_targets,
+    project_targets,
+)
 
 __all__ = [
     "GLUnavailable",
@@ -36,6 +50,7 @@ __all__ = [
     "line_rho_theta",
     "load_scene",
     "polygon_area_centroid",
+    "robot_from_fields",
     "scene_from_dict",
     "SceneError",
     "TARGET_TYPES",
@@ -47,4 +62,7 @@ __all__ = [
     "Tag",
     "Tape",
     "Target",
+    "TargetSet",
+    "load_targets",
+    "project_targets",
 ]

@@ -20,12 +20,27 @@ from typing import Any
 import numpy as np
 
 from vservo.control import CameraMount, DiffDrive
-from vservo.vision import Camera, inv_T, line_from_points, wrap_angle
+from vservo.vision import Camera
 
 from ._spec import Fields, SceneError
-from ._targets import Target, target_from_fields
+from ._targets import (
+    Target,
+    TargetSet,
+    line_rho_theta,
+    polygon_area_centroid,
+    project_targets,
+    targets_from_fields,
+)
 
-__all__ = ["Scene", "Wall", "builtin_scenes", "load_scene"]
+__all__ = [
+    "Scene",
+    "Wall",
+    "builtin_scenes",
+    "line_rho_theta",
+    "load_scene",
+    "polygon_area_centroid",
+    "robot_from_fields",
+]
 
 BUILTIN_DIR = Path(__file__).parent / "builtin"
 
@@ -114,37 +129,13 @@ class Scene:
                 )
 
     def truth(self, wTc, camera: Camera | None = None, margin: float = 0.0) -> dict:
-        """Ground-truth features projected at camera pose ``wTc``.
+        """Ground-truth features projected at camera pose ``wTc``: :func:`project_targets` of the
+        scene's targets (the world frame is the targets' frame)."""
+        return project_targets(self.targets, wTc, camera or self.camera, margin)
 
-        Returns ``{"points": [{"id", "uv_px", "Z", "P_w"}], "lines": [{"id", "rho", "theta",
-        "uv_px", "P0_w", "P1_w", "plane_c"}], "regions": [{"id", "area_px", "centroid_px",
-        "polygon_px"}]}``: points in front of the camera and inside the image; lines whose segment
-        crosses the image (rho, theta in normalized coordinates, theta in [-pi, pi) with
-        rho >= 0, ``plane_c`` = (A, B, C, D) of the target plane in the camera frame); regions
-        entirely in front and inside the image (area and centroid of the projected polygon).
-        """
-        camera = camera or self.camera
-        wTc = np.asarray(wTc, float)
-        cTw = inv_T(wTc)
-        out: dict[str, list] = {"points": [], "lines": [], "regions": []}
-        for t in self.targets:
-            for pid, P_w in t.points:
-                uv, Z = camera.project_world(wTc, P_w[None])
-                if Z[0] > 0 and camera.in_view(uv, margin)[0]:
-                    out["points"].append({"id": pid, "uv_px": uv[0], "Z": float(Z[0]), "P_w": P_w, "target": t.name})
-            for lid, P0, P1, plane_w in t.lines:
-                seg = _line_truth(camera, wTc, cTw, P0, P1, plane_w)
-                if seg is not None:
-                    seg.update({"id": lid, "P0_w": P0, "P1_w": P1, "target": t.name})
-                    out["lines"].append(seg)
-            for rid, poly_w in t.regions:
-                uv, Z = camera.project_world(wTc, poly_w)
-                if np.all(Z > 0) and np.all(camera.in_view(uv, margin)):
-                    area, centroid = polygon_area_centroid(uv)
-                    out["regions"].append(
-                        {"id": rid, "area_px": abs(area), "centroid_px": centroid, "polygon_px": uv, "target": t.name}
-                    )
-        return out
+    def target_set(self) -> TargetSet:
+        """The scene's targets as a :class:`TargetSet` whose frame is the world frame."""
+        return TargetSet(self.targets, name=self.name, source=self.source)
 
     def describe(self) -> dict:
         return {
@@ -154,53 +145,6 @@ class Scene:
             "start": list(self.start),
             "targets": [t.describe() for t in self.targets],
         }
-
-
-def polygon_area_centroid(uv) -> tuple[float, np.ndarray]:
-    """Signed area and centroid of a simple polygon (N, 2) (shoelace formula)."""
-    x, y = uv[:, 0], uv[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    a = 0.5 * cross.sum()
-    cx = ((x + xn) * cross).sum() / (6 * a)
-    cy = ((y + yn) * cross).sum() / (6 * a)
-    return float(a), np.array([cx, cy])
-
-
-def _line_truth(camera: Camera, wTc, cTw, P0_w, P1_w, plane_w):
-    import cv2
-
-    P_c = (np.vstack([P0_w, P1_w]) - wTc[:3, 3]) @ wTc[:3, :3]
-    near = 1e-3
-    if P_c[0, 2] < near and P_c[1, 2] < near:
-        return None
-    if P_c[0, 2] < near or P_c[1, 2] < near:  # clip the segment at the near plane
-        a, b = (P_c[0], P_c[1]) if P_c[0, 2] >= near else (P_c[1], P_c[0])
-        s = (a[2] - near) / (a[2] - b[2])
-        P_c = np.vstack([a, a + s * (b - a)])
-    uv, _ = camera.project(P_c)
-    ok, p0, p1 = cv2.clipLine(
-        (0, 0, camera.width, camera.height), tuple(int(round(v)) for v in uv[0]), tuple(int(round(v)) for v in uv[1])
-    )
-    if not ok or np.hypot(p1[0] - p0[0], p1[1] - p0[1]) < 2:
-        return None
-    xy = P_c[:, :2] / P_c[:, 2:3]
-    rho, theta = line_rho_theta(xy[0], xy[1])
-    n = cTw[:3, :3] @ plane_w[:3]
-    # plane in camera frame: n_c . X_c + D_c = 0 with X_w = wRc X_c + wtc
-    D_c = float(plane_w[:3] @ wTc[:3, 3] + plane_w[3])
-    return {"rho": rho, "theta": theta, "uv_px": uv, "plane_c": np.append(n, D_c)}
-
-
-def line_rho_theta(xy0, xy1) -> tuple[float, float]:
-    """(rho, theta) of the line through two normalized points, x cos(theta) + y sin(theta) = rho,
-    as the unoriented representative (rho >= 0, theta in [-pi, pi)) of the one oriented line
-    :func:`vservo.vision.line_from_points` (ground truth has no edge polarity)."""
-    r, t = line_from_points(xy0, xy1)
-    rho, theta = float(r[0]), float(t[0])
-    if rho < 0:
-        rho, theta = -rho, wrap_angle(theta + math.pi)
-    return rho, theta
 
 
 # ---------------------------------------------------------------------- loading
@@ -230,6 +174,33 @@ def load_scene(name_or_path) -> Scene:
     return scene_from_dict(doc, str(p), p.parent)
 
 
+def robot_from_fields(rb: Fields) -> DiffDrive:
+    """THE ``[robot]`` table (with ``[robot.mount]``) of a scene file, or of a robot file given to
+    ``vservo teach --robot`` (the same keys; defaults in docs/scenes.md)."""
+    wheel = (
+        rb.num("wheel_radius", 0.05, positive=True),
+        rb.num("wheel_base", 0.3, positive=True),
+        rb.num("wheel_speed_max", 20.0, positive=True),
+    )
+    robot_limits: dict[str, float] = dict(
+        v_max=rb.num("v_max", 0.5, positive=True),
+        omega_max=rb.num("omega_max", 1.5, positive=True),
+        a_max=rb.num("a_max", 0.5, positive=True),
+        ar_max=rb.num("ar_max", 0.5, positive=True),
+        radius=rb.num("radius", 0.2, positive=True),
+    )
+    mt = rb.table_("mount", {})
+    rig = CameraMount(
+        tuple(mt.vec("xyz", 3, [0.1, 0.0, 0.3])),
+        math.radians(mt.num("tilt_deg", 0.0, lo=-89, hi=89)),
+        math.radians(mt.num("pan_deg", 0.0, lo=-180, hi=180)),
+    )
+    robot = DiffDrive(*wheel, mount=rig, **robot_limits)  # type: ignore[arg-type]
+    mt.check_unknown()
+    rb.check_unknown()
+    return robot
+
+
 def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None) -> Scene:
     """Build a scene from a parsed TOML document (see :func:`load_scene`)."""
     base = base or Path.cwd()
@@ -253,28 +224,7 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
         camera = c
     cam.check_unknown()
 
-    rb = f.table_("robot", {})
-    wheel = (
-        rb.num("wheel_radius", 0.05, positive=True),
-        rb.num("wheel_base", 0.3, positive=True),
-        rb.num("wheel_speed_max", 20.0, positive=True),
-    )
-    robot_limits: dict[str, float] = dict(
-        v_max=rb.num("v_max", 0.5, positive=True),
-        omega_max=rb.num("omega_max", 1.5, positive=True),
-        a_max=rb.num("a_max", 0.5, positive=True),
-        ar_max=rb.num("ar_max", 0.5, positive=True),
-        radius=rb.num("radius", 0.2, positive=True),
-    )
-    mt = rb.table_("mount", {})
-    rig = CameraMount(
-        tuple(mt.vec("xyz", 3, [0.1, 0.0, 0.3])),
-        math.radians(mt.num("tilt_deg", 0.0, lo=-89, hi=89)),
-        math.radians(mt.num("pan_deg", 0.0, lo=-180, hi=180)),
-    )
-    robot = DiffDrive(*wheel, mount=rig, **robot_limits)  # type: ignore[arg-type]
-    mt.check_unknown()
-    rb.check_unknown()
+    robot = robot_from_fields(f.table_("robot", {}))
 
     g = f.table_("ground", {})
     ground_size = tuple(g.vec("size", 2, [10.0, 10.0]))
@@ -314,14 +264,7 @@ def scene_from_dict(doc: dict, source: str = "<dict>", base: Path | None = None)
         lights.append(light)
         lf.check_unknown()
 
-    targets = []
-    names = set()
-    for i, tf in enumerate(f.tables("targets")):
-        t = target_from_fields(tf, i, base)
-        if t.name in names:
-            tf.fail("name", f"duplicate target name {t.name!r}")
-        names.add(t.name)
-        targets.append(t)
+    targets = targets_from_fields(f, base)  # THE [[targets]] parser (scene files and target files)
 
     shading = f.text("shading", "flat", choices=("flat", "lit"))
     ambient = f.num("ambient", 0.35, lo=0, hi=1)

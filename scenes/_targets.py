@@ -22,11 +22,33 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vservo.vision import InputError, make_T, read_image, tag_corner_ids, tag_object_points
+from vservo.vision import (
+    Camera,
+    InputError,
+    inv_T,
+    line_from_points,
+    make_T,
+    read_image,
+    tag_corner_ids,
+    tag_object_points,
+    wrap_angle,
+)
 
-from ._spec import Fields
+from ._spec import Fields, SceneError
 
-__all__ = ["Part", "Target", "TARGET_TYPES", "target_from_fields", "plane_pose"]
+__all__ = [
+    "Part",
+    "Target",
+    "TargetSet",
+    "TARGET_TYPES",
+    "load_targets",
+    "line_rho_theta",
+    "plane_pose",
+    "polygon_area_centroid",
+    "project_targets",
+    "target_from_fields",
+    "targets_from_fields",
+]
 
 PLATE_OFFSET = -1e-3  # backing plates 1 mm behind the feature plane
 
@@ -130,6 +152,7 @@ class Target:
         self._points: list[tuple[str, np.ndarray]] = []  # target frame
         self._lines: list[tuple[str, np.ndarray, np.ndarray]] = []  # target frame, in plane z=0
         self._regions: list[tuple[str, np.ndarray]] = []  # target frame polygons (N, 3)
+        self.source_table: dict = {}  # the [[targets]] table it was read from (empty: built in code)
 
     def _to_w(self, P_t) -> np.ndarray:
         P = np.atleast_2d(np.asarray(P_t, float))
@@ -279,6 +302,7 @@ class Poster(Target):
     def __init__(self, name, wTt, image_rgb, width):
         super().__init__(name, wTt)
         self.image = image_rgb
+        self.image_path: Path | None = None  # the file it was read from (target files)
         h_px, w_px = image_rgb.shape[:2]
         self.width, self.height = float(width), float(width) * h_px / w_px
         v, f, uv = quad(self.width, self.height, 0.0)
@@ -319,13 +343,13 @@ class Checker(Target):
 TARGET_TYPES = ("dots", "tag", "frame", "tape", "disk", "polygon", "poster", "checker")
 
 
-def _load_image(f: Fields, key: str, base: Path) -> np.ndarray:
+def _load_image(f: Fields, key: str, base: Path) -> tuple[np.ndarray, Path]:
     rel = f.text(key)
     candidates = [base / rel, Path(__file__).parent / "assets" / rel]
     for p in candidates:
         if p.is_file():
             try:
-                return read_image(p)  # the one image reader (EXIF orientation, 8-bit RGB)
+                return read_image(p), p  # the one image reader (EXIF orientation, 8-bit RGB)
             except InputError as exc:
                 f.fail(key, f"cannot read image {str(p)!r} ({exc})")
     f.fail(key, f"image not found: {rel!r} (looked in {base} and the built-in assets)")
@@ -395,10 +419,158 @@ def target_from_fields(f: Fields, index: int, base: Path) -> Target:
             f.color("plate_color", [1.0, 1.0, 1.0]),
         )
     elif kind == "poster":
-        t = Poster(name, wTt, _load_image(f, "image", base), f.num("width", positive=True))
+        img, img_path = _load_image(f, "image", base)
+        t = Poster(name, wTt, img, f.num("width", positive=True))
+        t.image_path = img_path
     else:  # checker
         t = Checker(name, wTt, f.integer("rows", lo=2), f.integer("cols", lo=2), f.num("square", positive=True))
     for key in ("position", "facing_deg", "floor", "yaw_deg", "rpy_deg"):
         f.read.add(key)
     f.check_unknown()
+    t.source_table = dict(f.table)  # as written (a goal folder copies the target file)
     return t
+
+
+def targets_from_fields(f: Fields, base: Path) -> list[Target]:
+    """THE ``[[targets]]`` parser: every table of ``f["targets"]`` (scene files and target files)."""
+    targets: list[Target] = []
+    names: set[str] = set()
+    for i, tf in enumerate(f.tables("targets")):
+        t = target_from_fields(tf, i, base)
+        if t.name in names:
+            tf.fail("name", f"duplicate target name {t.name!r}")
+        names.add(t.name)
+        targets.append(t)
+    return targets
+
+
+# ---------------------------------------------------------------------- target sets and their truth
+class TargetSet:
+    """Targets placed in one frame (``wTt`` of each target is its pose in that frame).
+
+    For a scene the frame is the world; for a target file (shared/CLI.md) it is the target's own
+    frame (any frame fixed to the target, z out of its face). What a feature kind needs of "the
+    scene" to tie reference features to geometry is exactly this: :attr:`targets`,
+    :meth:`target` and :meth:`truth`.
+    """
+
+    def __init__(self, targets: list[Target], name: str = "", source: str = "", description: str = ""):
+        self.targets = list(targets)
+        self.name = name
+        self.source = source
+        self.description = description
+
+    def target(self, name: str) -> Target:
+        for t in self.targets:
+            if t.name == name:
+                return t
+        raise KeyError(f"{self.name or 'targets'}: no target named {name!r} (has {[t.name for t in self.targets]})")
+
+    def truth(self, wTc, camera: Camera, margin: float = 0.0) -> dict:
+        """The targets' features projected at camera pose ``wTc`` (:func:`project_targets`)."""
+        return project_targets(self.targets, wTc, camera, margin)
+
+    def kinds(self) -> list[str]:
+        return sorted({t.kind for t in self.targets})
+
+
+def load_targets(path) -> TargetSet:
+    """Read a target file: TOML with ``[[targets]]`` tables of the scene format (and optional
+    ``name``, ``description``). Raises :class:`SceneError` naming the file and field."""
+    import tomllib
+
+    p = Path(str(path))
+    if not p.is_file():
+        raise SceneError(f"target file {str(path)!r}: no such file")
+    try:
+        doc = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{p}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise SceneError(f"{p}: not a text file") from None
+    f = Fields(doc, str(p))
+    name = f.text("name", p.stem)
+    description = f.text("description", "")
+    targets = targets_from_fields(f, p.parent)
+    f.check_unknown()
+    if not targets:
+        raise SceneError(f"{p}: targets: expected at least one [[targets]] table, got none")
+    return TargetSet(targets, name=name, source=str(p), description=description)
+
+
+def project_targets(targets, wTc, camera: Camera, margin: float = 0.0) -> dict:
+    """Features of ``targets`` projected at camera pose ``wTc`` (both in the targets' frame ``w``).
+
+    Returns ``{"points": [{"id", "uv_px", "Z", "P_w", "target"}], "lines": [{"id", "rho",
+    "theta", "uv_px", "P0_w", "P1_w", "plane_c", "target"}], "regions": [{"id", "area_px",
+    "centroid_px", "polygon_px", "target"}]}``: points in front of the camera and inside the
+    image; lines whose segment crosses the image (rho, theta in normalized coordinates, theta in
+    [-pi, pi) with rho >= 0, ``plane_c`` = (A, B, C, D) of the target plane in the camera frame);
+    regions entirely in front and inside the image (area and centroid of the projected polygon).
+    """
+    wTc = np.asarray(wTc, float)
+    cTw = inv_T(wTc)
+    out: dict[str, list] = {"points": [], "lines": [], "regions": []}
+    for t in targets:
+        for pid, P_w in t.points:
+            uv, Z = camera.project_world(wTc, P_w[None])
+            if Z[0] > 0 and camera.in_view(uv, margin)[0]:
+                out["points"].append({"id": pid, "uv_px": uv[0], "Z": float(Z[0]), "P_w": P_w, "target": t.name})
+        for lid, P0, P1, plane_w in t.lines:
+            seg = _line_truth(camera, wTc, cTw, P0, P1, plane_w)
+            if seg is not None:
+                seg.update({"id": lid, "P0_w": P0, "P1_w": P1, "target": t.name})
+                out["lines"].append(seg)
+        for rid, poly_w in t.regions:
+            uv, Z = camera.project_world(wTc, poly_w)
+            if np.all(Z > 0) and np.all(camera.in_view(uv, margin)):
+                area, centroid = polygon_area_centroid(uv)
+                out["regions"].append(
+                    {"id": rid, "area_px": abs(area), "centroid_px": centroid, "polygon_px": uv, "target": t.name}
+                )
+    return out
+
+
+def polygon_area_centroid(uv) -> tuple[float, np.ndarray]:
+    """Signed area and centroid of a simple polygon (N, 2) (shoelace formula)."""
+    x, y = uv[:, 0], uv[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    a = 0.5 * cross.sum()
+    cx = ((x + xn) * cross).sum() / (6 * a)
+    cy = ((y + yn) * cross).sum() / (6 * a)
+    return float(a), np.array([cx, cy])
+
+
+def _line_truth(camera: Camera, wTc, cTw, P0_w, P1_w, plane_w):
+    P_c = (np.vstack([P0_w, P1_w]) - wTc[:3, 3]) @ wTc[:3, :3]
+    near = 1e-3
+    if P_c[0, 2] < near and P_c[1, 2] < near:
+        return None
+    if P_c[0, 2] < near or P_c[1, 2] < near:  # clip the segment at the near plane
+        a, b = (P_c[0], P_c[1]) if P_c[0, 2] >= near else (P_c[1], P_c[0])
+        s = (a[2] - near) / (a[2] - b[2])
+        P_c = np.vstack([a, a + s * (b - a)])
+    uv, _ = camera.project(P_c)
+    ok, p0, p1 = cv2.clipLine(
+        (0, 0, camera.width, camera.height), tuple(int(round(v)) for v in uv[0]), tuple(int(round(v)) for v in uv[1])
+    )
+    if not ok or np.hypot(p1[0] - p0[0], p1[1] - p0[1]) < 2:
+        return None
+    xy = P_c[:, :2] / P_c[:, 2:3]
+    rho, theta = line_rho_theta(xy[0], xy[1])
+    n = cTw[:3, :3] @ plane_w[:3]
+    # plane in camera frame: n_c . X_c + D_c = 0 with X_w = wRc X_c + wtc
+    D_c = float(plane_w[:3] @ wTc[:3, 3] + plane_w[3])
+    return {"rho": rho, "theta": theta, "uv_px": uv, "plane_c": np.append(n, D_c)}
+
+
+def line_rho_theta(xy0, xy1) -> tuple[float, float]:
+    """(rho, theta) of the line through two normalized points, x cos(theta) + y sin(theta) = rho,
+    as the unoriented representative (rho >= 0, theta in [-pi, pi)) of the one oriented line
+    :func:`vservo.vision.line_from_points` (ground truth has no edge polarity)."""
+    r, t = line_from_points(xy0, xy1)
+    rho, theta = float(r[0]), float(t[0])
+    if rho < 0:
+        rho, theta = -rho, wrap_angle(theta + math.pi)
+    return rho, theta

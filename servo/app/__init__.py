@@ -43,6 +43,7 @@ _EXPORTS = {
     "TeachResult": "_results",
     "TeachOptions": "_teach",
     "reference_from_scene": "_teach",
+    "reference_from_targets": "_teach",
     "run_teach": "_teach",
     "servo_config_for": "_teach",
     "RecordedWorld": "_world",
@@ -64,7 +65,7 @@ if TYPE_CHECKING:
     )
     from ._replay import ReplayOptions, run_replay
     from ._results import ReplayResult, TeachResult
-    from ._teach import TeachOptions, reference_from_scene, run_teach, servo_config_for
+    from ._teach import TeachOptions, reference_from_scene, reference_from_targets, run_teach, servo_config_for
     from ._world import RecordedWorld, SimWorld, World
 
 
@@ -96,6 +97,7 @@ __all__ = [
     "build_reference",
     "handoff",
     "reference_from_scene",
+    "reference_from_targets",
     "run_replay",
     "run_teach",
     "servo_config_for",

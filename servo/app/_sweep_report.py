@@ -122,19 +122,25 @@ def region(spec: SweepSpec, cols: dict, keys: list[str], served: np.ndarray) -> 
         if n and lo >= REGION_LEVEL:
             ok.append((bounds, n, c, lo))
     front = [
-        o
-        for o in ok
-        if not any(q is not o and all(a >= b for a, b in zip(q[0], o[0])) and q[0] != o[0] for q in ok)
+        o for o in ok if not any(q is not o and all(a >= b for a, b in zip(q[0], o[0])) and q[0] != o[0] for q in ok)
     ]
 
     def frac(b):
-        return float(np.prod([(bb - params[k].low) / max(params[k].high - params[k].low, 1e-12) for k, bb in zip(keys, b)]))
+        return float(
+            np.prod([(bb - params[k].low) / max(params[k].high - params[k].low, 1e-12) for k, bb in zip(keys, b)])
+        )
 
     front.sort(key=lambda o: -frac(o[0]))
     out: dict = {"keys": keys, "level": REGION_LEVEL, "front": []}
     for bounds, n, c, lo in front:
         out["front"].append(
-            {"bounds": dict(zip(keys, map(float, bounds))), "runs": n, "converged": c, "ci95_low": lo, "fraction": frac(bounds)}
+            {
+                "bounds": dict(zip(keys, map(float, bounds))),
+                "runs": n,
+                "converged": c,
+                "ci95_low": lo,
+                "fraction": frac(bounds),
+            }
         )
     if front:
         best = front[0][0]
@@ -221,9 +227,7 @@ def _scatter(ax, x, y, outcome, arrows=None):
             continue
         ax.scatter(x[m], y[m], s=6 if len(x) > 2000 else 14, c=colour, label=f"{name} ({int(m.sum())})", lw=0)
         if arrows is not None:
-            ax.quiver(
-                x[m], y[m], np.cos(arrows[m]), np.sin(arrows[m]), color=colour, width=0.003, scale=40, alpha=0.7
-            )
+            ax.quiver(x[m], y[m], np.cos(arrows[m]), np.sin(arrows[m]), color=colour, width=0.003, scale=40, alpha=0.7)
 
 
 def _plots(spec: SweepSpec, cols: dict, out: Path) -> dict:
@@ -268,7 +272,13 @@ def _plots(spec: SweepSpec, cols: dict, out: Path) -> dict:
             if lv.size:
                 edges = np.linspace(lv.min(), lv.max() + 1e-9, 40)
                 c = cols["converged"][pos]
-                ax.hist([lv[c], lv[~c]], bins=edges, stacked=True, color=["tab:green", "tab:red"], label=["converged", "not"])
+                ax.hist(
+                    [lv[c], lv[~c]],
+                    bins=edges,
+                    stacked=True,
+                    color=["tab:green", "tab:red"],
+                    label=["converged", "not"],
+                )
             ax.set_xlabel(f"log10 {k}")
             ax.set_ylabel("runs")
         axes[0][0].legend(fontsize=7)

@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vservo.scenes import Dots, Poster, Scene, Tag, render
+from vservo.scenes import Dots, Poster, Scene, Tag, TargetSet, render
 from vservo.servo.kinds import KINDS, FeatureModel, Reference, get_kind, get_scheme
 from vservo.vision import (
     Camera,
@@ -55,6 +55,7 @@ __all__ = [
     "default_features",
     "estimate_camera_pose",
     "reference_from_scene",
+    "reference_from_targets",
     "run_teach",
     "servo_config_for",
 ]
@@ -122,8 +123,10 @@ def default_features(scene: Scene) -> str:
 
 
 # --------------------------------------------------------------------------- pose from known targets
-def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | None = None, wTc_pred=None):
+def estimate_camera_pose(image, camera: Camera, scene: Scene | TargetSet, matchers: dict | None = None, wTc_pred=None):
     """``wTc`` from the known targets seen in ``image`` (tags, else dots, else poster), or None.
+
+    ``w`` is the frame of ``scene``'s targets: a scene's world, or a target file's own frame.
 
     Returns ``(wTc, how, reproj_px)``. With a prediction ``wTc_pred``, an ambiguous planar pose
     (the two IPPE solutions fit about equally well: small or far targets) is resolved by taking
@@ -194,28 +197,45 @@ def _dots_pose(image, camera, target: Dots, wTc_pred=None):
 
 # --------------------------------------------------------------------------- reference from scene
 def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) -> tuple[Reference, np.ndarray, str]:
-    """Reference (features tied to the scene's geometry) and the desired camera pose ``wTcd``.
+    """:func:`reference_from_targets` with the scene's targets (their frame is the world):
+    ``(reference, wTcd, how)``."""
+    return reference_from_targets(image, camera, scene.target_set(), cfg)
+
+
+def reference_from_targets(
+    image, camera: Camera, targets: TargetSet, cfg: ServoConfig, tTcd=None
+) -> tuple[Reference, np.ndarray, str]:
+    """Reference features tied to the targets' geometry, and the desired camera pose ``tTcd``.
+
+    The pose of the targets is found by PnP in ``image`` (tags, else dots, else poster:
+    :func:`estimate_camera_pose`), then the kind ties each reference feature to the targets'
+    features projected at that pose (``kind.from_scene``): 3D points in the targets' frame,
+    planes in the desired camera frame. Nothing comes from a renderer. ``tTcd`` given (tests:
+    the true pose) skips the PnP. ``targets`` is a :class:`vservo.scenes.TargetSet` (a target
+    file, or a scene's targets in the world frame).
 
     Raises ``ValueError`` naming what was not found when the image shows no known target or
     too few of the chosen features.
     """
-    wTcd, how, err = estimate_camera_pose(image, camera, scene)
-    if wTcd is None:
-        kinds = sorted({t.kind for t in scene.targets})
+    how = "given"
+    if tTcd is None:
+        tTcd, how, _ = estimate_camera_pose(image, camera, targets)
+    if tTcd is None:
         raise ValueError(
-            f"reference image: no known target of scene {scene.name!r} found ({', '.join(kinds)}); "
+            f"reference image: no known target of {targets.name!r} found ({', '.join(targets.kinds())}); "
             "cannot tell where the goal is"
         )
+    wTcd = np.asarray(tTcd, float)
     kind = get_kind(cfg.features)
     base = build_reference(image, camera, replace(cfg, scheme="ibvs"), min_features=1)
     meas = base.measurement
-    truth = scene.truth(wTcd, camera)
+    truth = targets.truth(wTcd, camera)
     cdTw = inv_T(wTcd)
-    tie = kind.from_scene(meas, truth, scene, wTcd)
+    tie = kind.from_scene(meas, truth, targets, wTcd)
     need = max(kind.defaults.reference_min, get_scheme(cfg.scheme).min_features)
     if tie.found < need:
         raise ValueError(
-            f"reference image: found {tie.found} {kind.name} on the scene's targets (need at least {need})"
+            f"reference image: found {tie.found} {kind.name} on the targets of {targets.name!r} (need at least {need})"
         )
     sub = meas.subset(np.array(tie.keep))
     if tie.points_w:
