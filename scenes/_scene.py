@@ -37,6 +37,7 @@ __all__ = [
     "Wall",
     "builtin_scenes",
     "line_rho_theta",
+    "load_robot",
     "load_scene",
     "polygon_area_centroid",
     "robot_from_fields",
@@ -198,6 +199,27 @@ def robot_from_fields(rb: Fields) -> DiffDrive:
     robot = DiffDrive(*wheel, mount=rig, **robot_limits)  # type: ignore[arg-type]
     mt.check_unknown()
     rb.check_unknown()
+    return robot
+
+
+def load_robot(path=None) -> DiffDrive:
+    """A robot file: TOML with a ``[robot]`` table (and ``[robot.mount]``) as in scene files;
+    ``None``: the scene format's defaults (docs/scenes.md). Raises ``SceneError`` naming the file
+    and field."""
+    if path is None:
+        return robot_from_fields(Fields({}, "<defaults>", "robot"))
+    p = Path(str(path))
+    if not p.is_file():
+        raise SceneError(f"robot file {str(path)!r}: no such file")
+    try:
+        doc = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{p}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise SceneError(f"{p}: not a text file") from None
+    f = Fields(doc, str(p))
+    robot = robot_from_fields(f.table_("robot"))
+    f.check_unknown()
     return robot
 
 

@@ -46,12 +46,24 @@ _EXPORTS = {
     "reference_from_targets": "_teach",
     "run_teach": "_teach",
     "servo_config_for": "_teach",
+    "Goal": "_goal",
+    "GoalResult": "_goal",
+    "load_goal": "_goal",
+    "make_goal": "_goal",
+    "LiveOptions": "_live",
+    "LiveResult": "_live",
+    "LiveWorld": "_live",
+    "run_live": "_live",
+    "RunBag": "_bag",
     "RecordedWorld": "_world",
     "SimWorld": "_world",
     "World": "_world",
 }
 
 if TYPE_CHECKING:
+    from ._bag import RunBag
+    from ._goal import Goal, GoalResult, load_goal, make_goal
+    from ._live import LiveOptions, LiveResult, LiveWorld, run_live
     from ._loop import HANDOFF_CRITERION, approach_phase, handoff, servo_phase
     from ._pipeline import (
         STOP_RULES,
@@ -82,10 +94,16 @@ __all__ = [
     "HANDOFF_CRITERION",
     "STOP_RULES",
     "FeatureModel",
+    "Goal",
+    "GoalResult",
+    "LiveOptions",
+    "LiveResult",
+    "LiveWorld",
     "RecordedWorld",
     "Reference",
     "ReplayOptions",
     "ReplayResult",
+    "RunBag",
     "ServoConfig",
     "SimWorld",
     "StepResult",
@@ -96,8 +114,11 @@ __all__ = [
     "approach_phase",
     "build_reference",
     "handoff",
+    "load_goal",
+    "make_goal",
     "reference_from_scene",
     "reference_from_targets",
+    "run_live",
     "run_replay",
     "run_teach",
     "servo_config_for",

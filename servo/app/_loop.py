@@ -256,7 +256,9 @@ def approach_phase(
     while True:
         n_traj = len(traj.t)
         frame = world.frame()
-        assert frame is not None and frame.image is not None  # a simulated or live camera
+        if frame is None or frame.image is None:  # a live camera stalled, ended or gave garbage
+            out.stop_rule, out.reason = "lost", "no frame from the camera"
+            break
         q_est, localized = localizer.correct(frame.image, q_est, wTr_of)
         seen, unseen = (seen + 1, unseen) if localized else (0, unseen + 1)
         # re-acquired the target after flying blind on odometry: replan from the corrected pose

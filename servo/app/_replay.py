@@ -139,6 +139,7 @@ class ReplayOptions:
     plots: bool = True
     progress: bool = True
     max_frames: int | None = None
+    bag: bool = False  # the replay as an MCAP ROS 2 bag, run.mcap (:mod:`._bag`)
 
 
 @dataclass
@@ -332,6 +333,11 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
     run = RunFolder(opt.out)
     logf = CsvLog(run.file("log.csv", "log"), LOG_COLUMNS)
     video = VideoOut(run.file("video.mp4", "video"), src.fps or 1.0 / cfg.dt) if opt.video else None
+    bag = None
+    if opt.bag:
+        from ._bag import RunBag
+
+        bag = RunBag(run.file("run.mcap", "bag"), camera)
     counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0}
     head = {
         "seed": int(s.doc.get("run", {}).get("seed", 0)) if s.doc else 0,
@@ -363,6 +369,10 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
     def record(fr: Frame, status: str, res: StepResult | None, detail: str) -> None:
         status = "lost" if status in ("lost", "stop") else status
         logf.write(_row(fr, status, res, detail, K))
+        if bag is not None and fr.image is not None and res is not None:
+            bag.frame(fr.t, fr.image, "servo")
+            bag.command(fr.t, res.v, res.omega)
+            bag.state(fr.t, "servo", status)
         if video is not None:
             video.write(_annotated(fr, status, res, detail, reference, cfg, camera))
         counts[status] += 1
@@ -394,6 +404,8 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
         logf.close()
         if video is not None:
             video.close()
+        if bag is not None:
+            bag.close()
         src.close()
         if video is None:
             run.outputs.pop("video", None)

@@ -111,6 +111,7 @@ class TeachOptions:
     max_handoff_wait: int = 60
     progress: bool = False
     servo_overrides: dict = field(default_factory=dict)
+    bag: bool = False  # with ``out``: the run as an MCAP ROS 2 bag, run.mcap (:mod:`._bag`)
 
 
 def default_features(scene: Scene) -> str:
@@ -277,6 +278,11 @@ class _Outputs:
         self.log = CsvLog(run.file("log.csv", "log") if run else None, LOG_COLUMNS)
         self.flog = CsvLog(run.file("features.csv", "features_log") if run else None, FEATURE_LOG_COLUMNS)
         self.video = VideoOut(run.file("video.mp4", "video"), 1.0 / dt) if (run and opt.video) else None
+        self.bag = None
+        if run and opt.bag:
+            from ._bag import RunBag
+
+            self.bag = RunBag(run.file("run.mcap", "bag"), opt.scene.camera)
         self.frames_dir = None
         if run and opt.save_frames:
             self.frames_dir = run.path / "frames"
@@ -288,6 +294,16 @@ class _Outputs:
         self.flog.close()
         if self.video is not None:
             self.video.close()
+        if self.bag is not None:
+            self.bag.close()
+
+    def to_bag(self, frame, phase: str, status: str, v: float, omega: float, q) -> None:
+        """One step into the bag: the frame, the command, phase and status, the true pose."""
+        if self.bag is not None:
+            self.bag.frame(frame.t, frame.image, phase)
+            self.bag.command(frame.t, v, omega)
+            self.bag.state(frame.t, phase, status)
+            self.bag.odometry(frame.t, q, v, omega)
 
 
 FEATURE_LOG_COLUMNS = ["step", "t", "id", "u", "v", "valid", "u_ref", "v_ref"]
@@ -384,6 +400,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
 
     def record_approach(frame, v, w, q_e, res, scale, ref_xy, localized):
         _log_row(outs.log, step_no[0], frame.t, "approach", world.q, q_e, v, w, res, scale, *ref_xy, localized)
+        outs.to_bag(frame, "approach", res.status if res is not None else "", v, w, world.q)
         if outs.video is not None:
             bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
             outs.video.write(annotate(bgr, lines=[f"approach  step {step_no[0]}", fmt_cmd(v, w)]))
@@ -418,6 +435,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
             outs.log, step_no[0], frame.t, "servo", world.q, servo_q_est, res.v, res.omega, res, res.saturation,
             math.nan, math.nan, False,
         )  # fmt: skip
+        outs.to_bag(frame, "servo", res.status, res.v, res.omega, world.q)
         if outs.video is not None:
             outs.video.write(
                 annotate(

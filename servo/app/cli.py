@@ -14,7 +14,7 @@ import sys
 
 from ._cliutil import EXIT_BAD_INPUT, UserError, setup_logging
 
-COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay", "sweep"]
+COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay", "sweep", "live"]
 
 
 def _load(name: str):

@@ -33,6 +33,7 @@ def add_arguments(p) -> None:
     p.add_argument("--topic", help="image topic of the bag (default: the raw image topic with the most messages)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video.mp4")
     p.add_argument("--no-plots", action="store_true", help="do not draw replay.png")
+    p.add_argument("--bag", action="store_true", help="also write the replay as an MCAP ROS 2 bag (run.mcap)")
     p.add_argument(
         "--features",
         choices=["dots", "tags", "lines", "regions", "keypoints"],
@@ -65,6 +66,7 @@ def run(args) -> int:
         plots=not args.no_plots,
         progress=not args.json,
         max_frames=args.max_frames,
+        bag=args.bag,
     )
     summary = run_replay(opt).to_dict()
     if args.json:

@@ -7,12 +7,27 @@ from pathlib import Path
 
 from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json, parse_pose
 
-HELP = "teach by showing: approach with MPC, then servo on image features, in a rendered scene"
+HELP = (
+    "teach by showing: approach with MPC, then servo on image features, in a rendered scene; "
+    "or, with --target, make a goal folder from a real photo"
+)
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--scene", default="default", help="built-in scene or scene TOML (default: default)")
+    p.add_argument("--scene", help="built-in scene or scene TOML (default: default; not with --target)")
     p.add_argument("--reference", help="reference image taken at the goal (default: rendered at the scene's goal)")
+    p.add_argument(
+        "--target",
+        metavar="TARGET",
+        help="target file ([[targets]] tables): make a goal folder from the --reference photo, without a scene",
+    )
+    p.add_argument("--camera", metavar="CAM", help="with --target: the calibration of the camera that took the photo")
+    p.add_argument(
+        "--robot",
+        metavar="TOML",
+        help="with --target: the robot and camera mount (a [robot] table as in scene files; default: "
+        "the scene format's defaults, a level camera 0.3 m up, 0.1 m ahead of the axle)",
+    )
     p.add_argument("--start", help="start pose x,y,phi_deg (default: the scene's start)")
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
     p.add_argument(
@@ -23,6 +38,7 @@ def add_arguments(p) -> None:
     p.add_argument("--out", required=True, help="run folder to write")
     p.add_argument("--save-frames", action="store_true", help="save servo-phase frames as lossless PNGs in frames/")
     p.add_argument("--no-video", action="store_true", help="do not write video.mp4")
+    p.add_argument("--bag", action="store_true", help="also write the run as an MCAP ROS 2 bag (run.mcap)")
     p.add_argument("--standoff", type=float, default=0.3, help="pre-goal distance behind the goal [m] (default 0.3)")
     p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
     p.add_argument(
@@ -39,7 +55,7 @@ def options_from_args(args, out: Path):
 
     from ._teach import TeachOptions
 
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene or "default")
     start = parse_pose(args.start, "--start") if args.start else None
     if start is not None:
         scene.check_pose(start, "--start")
@@ -74,6 +90,7 @@ def options_from_args(args, out: Path):
         plots=True,
         max_servo_steps=args.max_steps,
         progress=not args.json,
+        bag=args.bag,
     )
 
 
@@ -103,8 +120,47 @@ def report(summary: dict, as_json: bool) -> int:
     return EXIT_OK if summary["converged"] else EXIT_FAILED
 
 
+def run_goal(args) -> int:
+    """``teach --target``: the goal folder from a real photo (no scene, no motion)."""
+    from vservo.scenes import SceneError, load_robot, load_targets
+    from vservo.vision import InputError, load_camera, read_image
+
+    from ._goal import make_goal
+    from ._pipeline import ServoConfig
+    from ._teach import default_features
+
+    if args.scene is not None:
+        raise UserError("--scene: not with --target (a goal from a photo needs no scene)")
+    if not args.reference or not args.camera:
+        raise UserError("--target: needs --reference PHOTO and --camera CAM")
+    try:
+        targets = load_targets(args.target)
+        camera = load_camera(args.camera)
+        photo = read_image(args.reference, "--reference")
+        robot = load_robot(args.robot)  # None: the scene format's defaults
+    except (SceneError, InputError) as exc:
+        raise UserError(str(exc)) from None
+    features = args.features or default_features(targets)
+    cfg = ServoConfig.defaults_for(args.scheme, features, dt=args.dt, robot=robot)
+    res = make_goal(photo, camera, targets, cfg, Path(args.out), robot=robot)
+    d = res.to_dict()
+    if args.json:
+        emit_json(d)
+    else:
+        print(
+            f"teach: goal folder {res.goal_dir}/ ({res.n_features} {res.features}, target found by {res.goal_from})",
+            file=sys.stderr,
+        )
+    return EXIT_OK
+
+
 def run(args) -> int:
     from ._teach import run_teach
 
+    if args.target:
+        return run_goal(args)
+    for name in ("camera", "robot"):
+        if getattr(args, name):
+            raise UserError(f"--{name}: only with --target (a scene has its own camera and robot)")
     opt = options_from_args(args, Path(args.out))
     return report(run_teach(opt).to_dict(), args.json)
