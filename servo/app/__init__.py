@@ -55,6 +55,11 @@ _EXPORTS = {
     "LiveWorld": "_live",
     "run_live": "_live",
     "RunBag": "_bag",
+    "ACCEPT": "_scenarios",
+    "MATRIX": "_scenarios",
+    "STARTS": "_scenarios",
+    "XFAIL": "_scenarios",
+    "read_log": "_runfolder",
     "RecordedWorld": "_world",
     "SimWorld": "_world",
     "World": "_world",
@@ -77,6 +82,8 @@ if TYPE_CHECKING:
     )
     from ._replay import ReplayOptions, run_replay
     from ._results import ReplayResult, TeachResult
+    from ._runfolder import read_log
+    from ._scenarios import ACCEPT, MATRIX, STARTS, XFAIL
     from ._teach import TeachOptions, reference_from_scene, reference_from_targets, run_teach, servo_config_for
     from ._world import RecordedWorld, SimWorld, World
 
@@ -91,6 +98,11 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "ACCEPT",
+    "MATRIX",
+    "STARTS",
+    "XFAIL",
+    "read_log",
     "HANDOFF_CRITERION",
     "STOP_RULES",
     "FeatureModel",
