@@ -473,6 +473,47 @@ class TargetSet:
     def kinds(self) -> list[str]:
         return sorted({t.kind for t in self.targets})
 
+    def drawing(self, px_per_m: float, margin: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+        """The targets drawn face-on, to print: ``(RGB uint8 image, tTimg)``.
+
+        Only targets lying in the plane z = 0 of the set's frame can be drawn (a target file:
+        its targets placed in the target's frame). Each part is filled at ``px_per_m`` pixels
+        per metre (textures - tags, posters - warped with nearest-neighbour sampling, so the tag
+        cells stay sharp) on white, with ``margin`` metres of white around. ``tTimg`` (3, 3)
+        maps image pixels (u, v, 1) to target-frame (x, y, 1) [m].
+        """
+        polys = []
+        for t in self.targets:
+            if not (np.allclose(t.wTt[:3, 2], [0.0, 0.0, 1.0], atol=1e-9) and abs(t.wTt[2, 3]) < 1e-9):
+                raise ValueError(f"{self.name}: target {t.name!r} is not in the plane z = 0 facing +z: cannot print it")
+            for part in t.parts:
+                polys.append((t, part, t._to_w(part.vertices)[:, :2]))
+        allp = np.vstack([p for _, _, p in polys])
+        lo, hi = allp.min(axis=0) - margin, allp.max(axis=0) + margin
+        w, h = (int(math.ceil((hi - lo)[i] * px_per_m)) for i in (0, 1))
+        img = np.full((h, w, 3), 255, np.uint8)
+
+        def to_px(xy):
+            return np.column_stack([(xy[:, 0] - lo[0]) * px_per_m - 0.5, (hi[1] - xy[:, 1]) * px_per_m - 0.5])
+
+        for _, part, xy in polys:
+            uv = to_px(xy)
+            if part.texture is not None and part.uv is not None and len(uv) == 4:
+                th, tw = part.texture.shape[:2]
+                src = (part.uv * [tw, th] - 0.5).astype(np.float32)
+                H = cv2.getPerspectiveTransform(src, uv.astype(np.float32))
+                warped = cv2.warpPerspective(part.texture, H, (w, h), flags=cv2.INTER_NEAREST, borderValue=(0, 0, 0))
+                mask = cv2.warpPerspective(np.full((th, tw), 255, np.uint8), H, (w, h), flags=cv2.INTER_NEAREST)
+                img[mask > 0] = warped[mask > 0]
+                continue
+            color = tuple(int(round(255 * c)) for c in part.color)
+            for f in part.faces:
+                cv2.fillPoly(img, [np.round(uv[f] * 16).astype(np.int32)], color, lineType=cv2.LINE_AA, shift=4)
+        tTimg = np.array(
+            [[1 / px_per_m, 0.0, lo[0] + 0.5 / px_per_m], [0.0, -1 / px_per_m, hi[1] - 0.5 / px_per_m], [0, 0, 1]]
+        )
+        return img, tTimg
+
 
 def load_targets(path) -> TargetSet:
     """Read a target file: TOML with ``[[targets]]`` tables of the scene format (and optional

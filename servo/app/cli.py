@@ -14,7 +14,20 @@ import sys
 
 from ._cliutil import EXIT_BAD_INPUT, UserError, setup_logging
 
-COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay", "sweep", "live"]
+COMMANDS = [
+    "scenes",
+    "snapshot",
+    "features",
+    "sim",
+    "profile",
+    "track",
+    "teach",
+    "demo",
+    "replay",
+    "sweep",
+    "live",
+    "target",
+]
 
 
 def _load(name: str):
