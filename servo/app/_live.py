@@ -46,6 +46,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -62,6 +63,7 @@ from ._signals import Interrupted, Interrupts
 __all__ = [
     "LOG_COLUMNS",
     "CaptureReader",
+    "CommandSink",
     "LiveOptions",
     "LiveResult",
     "LiveWorld",
@@ -98,6 +100,16 @@ LOG_COLUMNS = [
 
 
 # =========================================================================== sinks
+class CommandSink(Protocol):
+    """Where the command lines go: ``send(line)`` (one JSON object, no newline), ``close()``."""
+
+    name: str
+
+    def send(self, line: str) -> None: ...
+
+    def close(self) -> None: ...
+
+
 class StdoutSink:
     """Commands as JSON lines on a text stream (standard output by default)."""
 
@@ -130,7 +142,7 @@ class UdpSink:
         self.sock.close()
 
 
-def parse_sink(spec: str):
+def parse_sink(spec: str) -> CommandSink:
     """``stdout`` or ``udp://HOST:PORT`` -> a sink; ``InputError`` naming ``--sink`` otherwise."""
     if spec == "stdout":
         return StdoutSink()
@@ -388,7 +400,7 @@ class LiveOptions:
     frames: Iterable[Frame] | None = None
     paced: bool = True
     dt: float | None = None
-    sink_object: object | None = None
+    sink_object: CommandSink | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -519,7 +531,7 @@ def run_live(opt: LiveOptions | None = None, **kw) -> LiveResult:
         raise InputError(f"--record: {opt.record} already holds a run.mcap (never overwritten)")
     t_start = time.perf_counter()
     goal = load_goal(opt.goal)
-    sink = opt.sink_object if opt.sink_object is not None else parse_sink(opt.sink)
+    sink: CommandSink = opt.sink_object if opt.sink_object is not None else parse_sink(opt.sink)
     cfg, camera = goal.cfg, goal.camera
     if opt.frames is not None:
         frames, paced, period, close, info = opt.frames, opt.paced, (opt.dt or cfg.dt), None, {"kind": "frames"}
@@ -589,6 +601,7 @@ def run_live(opt: LiveOptions | None = None, **kw) -> LiveResult:
                 q_holder["q"] = q_est
                 near = math.hypot(q_est[0], q_est[1]) <= opt.standoff
                 servo_first = first
+                assert first is not None
                 if not near:
                     # the first fix's frame gets a zero command; the approach starts on the next
                     rec.step(first, "approach", q_est, True, None)
@@ -656,7 +669,10 @@ def run_live(opt: LiveOptions | None = None, **kw) -> LiveResult:
         source=info,
         wall_time_s=time.perf_counter() - t_start,
         seed=0,
-        **head,
+        goal=head["goal"],
+        features=head["features"],
+        scheme=head["scheme"],
+        sink=head["sink"],
     )
     if rec.run is not None:
         d = rec.run.write_summary(result.to_dict())

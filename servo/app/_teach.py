@@ -115,8 +115,8 @@ class TeachOptions:
     bag: bool = False  # with ``out``: the run as an MCAP ROS 2 bag, run.mcap (:mod:`._bag`)
 
 
-def default_features(scene: Scene) -> str:
-    """The first registered feature kind whose targets the scene has."""
+def default_features(scene: Scene | TargetSet) -> str:
+    """The first registered feature kind whose targets the scene (or target file) has."""
     kinds = {t.kind for t in scene.targets}
     for name, kind in KINDS.items():
         if kinds & set(kind.scene_targets):
