@@ -26,39 +26,81 @@ plane_ABC=...)`` (polygon) or ``(xy, Z=...)`` (point set), ``PoseFeature`` (PBVS
 ``FastPointIBVS``.
 """
 
-from ._errors import FeatureLost, ServoError, SingularInteraction, StabilityWarning
-from ._estimation import L_CHOICES, DepthFromMotion, broyden_update, depth_from_motion, depth_from_pose
-from ._fast import FastPointIBVS
-from ._features import (
-    MOMENT_COMPONENTS,
-    Feature,
-    FeatureSet,
-    Hybrid25DFeature,
-    LineFeature,
-    MomentFeature,
-    PointFeature,
-    PoseFeature,
-    plane_inverse_depth,
-    point_interaction,
-    point_set_moments,
-    polygon_moments,
-    thetau_interaction,
-)
-from ._laws import (
-    IBVS,
-    PBVS,
-    AdaptiveGain,
-    Hybrid25D,
-    PosturePBVS,
-    ServoStep,
-    SwitchingIBVSPBVS,
-    continuous_start,
-    pinv_checked,
-    robot_pose_error,
-    stability_margin,
-)
-from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
-from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
+from typing import TYPE_CHECKING
+
+from vservo.vision._lazy import attach
+
+# The public names, one list: imported for type checkers here, and on first use at run time
+# (PEP 562 __getattr__ below), so importing the package loads no submodule yet.
+if TYPE_CHECKING:
+    from ._errors import FeatureLost, ServoError, SingularInteraction, StabilityWarning
+    from ._estimation import L_CHOICES, DepthFromMotion, broyden_update, depth_from_motion, depth_from_pose
+    from ._fast import FastPointIBVS
+    from ._features import (
+        MOMENT_COMPONENTS,
+        Feature,
+        FeatureSet,
+        Hybrid25DFeature,
+        LineFeature,
+        MomentFeature,
+        PointFeature,
+        PoseFeature,
+        plane_inverse_depth,
+        point_interaction,
+        point_set_moments,
+        polygon_moments,
+        thetau_interaction,
+    )
+    from ._features_more import (
+        DepthFeature,
+        EllipseFeature,
+        Point3DFeature,
+        PolarPointFeature,
+        SegmentFeature,
+        VanishingPointFeature,
+        circle_conic,
+        ellipse_from_conic,
+        ellipse_moments,
+        vanishing_point_of_lines,
+    )
+    from ._laws import (
+        IBVS,
+        PBVS,
+        AdaptiveGain,
+        Hybrid25D,
+        PosturePBVS,
+        ServoStep,
+        SwitchingIBVSPBVS,
+        continuous_start,
+        pinv_checked,
+        robot_pose_error,
+        stability_margin,
+    )
+    from ._luminance import (
+        LuminanceFeature,
+        PhotometricLaw,
+        PhotometricState,
+        image_gradients,
+        luminance_feature,
+        roi_pixels,
+        texture_homography,
+        warp_texture,
+    )
+    from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
+    from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
+    from ._tasks import (
+        RedundantLaw,
+        TaskStep,
+        joint_limit_task,
+        large_projection_operator,
+        null_space_projector,
+        prioritized,
+        switching_weight,
+        visibility_task,
+        wheel_speed_task,
+    )
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     # errors
@@ -80,6 +122,24 @@ __all__ = [
     "polygon_moments",
     "point_set_moments",
     "plane_inverse_depth",
+    "EllipseFeature",
+    "SegmentFeature",
+    "PolarPointFeature",
+    "VanishingPointFeature",
+    "Point3DFeature",
+    "DepthFeature",
+    "circle_conic",
+    "ellipse_from_conic",
+    "ellipse_moments",
+    "vanishing_point_of_lines",
+    "LuminanceFeature",
+    "luminance_feature",
+    "image_gradients",
+    "roi_pixels",
+    "texture_homography",
+    "warp_texture",
+    "PhotometricLaw",
+    "PhotometricState",
     # estimation
     "L_CHOICES",
     "broyden_update",
@@ -99,6 +159,16 @@ __all__ = [
     "continuous_start",
     "robot_pose_error",
     "FastPointIBVS",
+    # tasks
+    "RedundantLaw",
+    "TaskStep",
+    "null_space_projector",
+    "large_projection_operator",
+    "switching_weight",
+    "prioritized",
+    "joint_limit_task",
+    "wheel_speed_task",
+    "visibility_task",
     # robots
     "FreeCamera",
     "camera_jacobian",

@@ -23,6 +23,9 @@ MATRIX = [
     ("hybrid-tags", "default", "hybrid", "tags"),
     ("hybrid-keypoints", "poster", "hybrid", "keypoints"),
     ("ibvs-keypoints", "poster", "ibvs", "keypoints"),
+    ("ibvs-ellipse", "default", "ibvs", "ellipse"),
+    ("ibvs-segments", "default", "ibvs", "segments"),
+    ("ibvs-luminance", "poster", "ibvs", "luminance"),
 ]
 
 #: The acceptance limits of each row: final position [m] and heading [deg] errors against the true

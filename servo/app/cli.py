@@ -25,6 +25,7 @@ COMMANDS = [
     "demo",
     "replay",
     "sweep",
+    "calibrate",
     "live",
     "target",
 ]
