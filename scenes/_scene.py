@@ -136,7 +136,7 @@ class Scene:
 
     def target_set(self) -> TargetSet:
         """The scene's targets as a :class:`TargetSet` whose frame is the world frame."""
-        return TargetSet(self.targets, name=self.name, source=self.source)
+        return TargetSet(self.targets, name=self.name, source=self.source, camera=self.camera)
 
     def describe(self) -> dict:
         return {

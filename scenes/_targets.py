@@ -454,11 +454,19 @@ class TargetSet:
     :meth:`target` and :meth:`truth`.
     """
 
-    def __init__(self, targets: list[Target], name: str = "", source: str = "", description: str = ""):
+    def __init__(
+        self, targets: list[Target], name: str = "", source: str = "", description: str = "", camera=None
+    ):
         self.targets = list(targets)
         self.name = name
         self.source = source
         self.description = description
+        #: the camera the set is seen with (a kind tying features projects with it); None: unknown
+        self.camera: Camera | None = camera
+
+    def seen_with(self, camera: Camera) -> TargetSet:
+        """The same targets, seen with ``camera`` (what a kind's ``from_scene`` projects with)."""
+        return TargetSet(self.targets, self.name, self.source, self.description, camera)
 
     def target(self, name: str) -> Target:
         for t in self.targets:

@@ -240,7 +240,7 @@ def reference_from_targets(
     meas = base.measurement
     truth = targets.truth(wTcd, camera)
     cdTw = inv_T(wTcd)
-    tie = kind.from_scene(meas, truth, targets, wTcd)
+    tie = kind.from_scene(meas, truth, targets.seen_with(camera), wTcd)
     need = max(kind.defaults.reference_min, get_scheme(cfg.scheme).min_features)
     if tie.found < need:
         raise ValueError(
