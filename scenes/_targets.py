@@ -454,9 +454,7 @@ class TargetSet:
     :meth:`target` and :meth:`truth`.
     """
 
-    def __init__(
-        self, targets: list[Target], name: str = "", source: str = "", description: str = "", camera=None
-    ):
+    def __init__(self, targets: list[Target], name: str = "", source: str = "", description: str = "", camera=None):
         self.targets = list(targets)
         self.name = name
         self.source = source
