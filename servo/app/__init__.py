@@ -47,8 +47,18 @@ _EXPORTS = {
     "TeachResult": "_results",
     "TeachOptions": "_teach",
     "reference_from_scene": "_teach",
+    "reference_from_targets": "_teach",
     "run_teach": "_teach",
     "servo_config_for": "_teach",
+    "Goal": "_goal",
+    "GoalResult": "_goal",
+    "load_goal": "_goal",
+    "make_goal": "_goal",
+    "LiveOptions": "_live",
+    "LiveResult": "_live",
+    "LiveWorld": "_live",
+    "run_live": "_live",
+    "RunBag": "_bag",
     "ACCEPT": "_scenarios",
     "MATRIX": "_scenarios",
     "STARTS": "_scenarios",
@@ -68,6 +78,9 @@ _EXPORTS = {
 }
 
 if TYPE_CHECKING:
+    from ._bag import RunBag
+    from ._goal import Goal, GoalResult, load_goal, make_goal
+    from ._live import LiveOptions, LiveResult, LiveWorld, run_live
     from ._loop import HANDOFF_CRITERION, approach_phase, handoff, servo_phase
     from ._pipeline import (
         STOP_RULES,
@@ -86,7 +99,7 @@ if TYPE_CHECKING:
     from ._sweep import SweepResult, read_results, run_sweep, run_sweep_batch
     from ._sweep_report import wilson
     from ._sweep_spec import Param, SweepSpec, load_sweep_spec
-    from ._teach import TeachOptions, reference_from_scene, run_teach, servo_config_for
+    from ._teach import TeachOptions, reference_from_scene, reference_from_targets, run_teach, servo_config_for
     from ._world import RecordedWorld, SimWorld, World
 
 
@@ -108,10 +121,16 @@ __all__ = [
     "HANDOFF_CRITERION",
     "STOP_RULES",
     "FeatureModel",
+    "Goal",
+    "GoalResult",
+    "LiveOptions",
+    "LiveResult",
+    "LiveWorld",
     "RecordedWorld",
     "Reference",
     "ReplayOptions",
     "ReplayResult",
+    "RunBag",
     "ServoConfig",
     "SimWorld",
     "StepResult",
@@ -122,7 +141,11 @@ __all__ = [
     "approach_phase",
     "build_reference",
     "handoff",
+    "load_goal",
+    "make_goal",
     "reference_from_scene",
+    "reference_from_targets",
+    "run_live",
     "run_replay",
     "run_teach",
     "servo_config_for",

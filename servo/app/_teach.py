@@ -29,7 +29,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from vservo.scenes import Dots, Poster, Scene, Tag, render
+from vservo.scenes import Dots, Poster, Scene, Tag, TargetSet, render
 from vservo.servo.kinds import KINDS, FeatureModel, Reference, get_kind, get_scheme
 from vservo.vision import (
     Camera,
@@ -56,6 +56,7 @@ __all__ = [
     "default_features",
     "estimate_camera_pose",
     "reference_from_scene",
+    "reference_from_targets",
     "run_teach",
     "servo_config_for",
 ]
@@ -111,10 +112,11 @@ class TeachOptions:
     max_handoff_wait: int = 60
     progress: bool = False
     servo_overrides: dict = field(default_factory=dict)
+    bag: bool = False  # with ``out``: the run as an MCAP ROS 2 bag, run.mcap (:mod:`._bag`)
 
 
-def default_features(scene: Scene) -> str:
-    """The first registered feature kind whose targets the scene has."""
+def default_features(scene: Scene | TargetSet) -> str:
+    """The first registered feature kind whose targets the scene (or target file) has."""
     kinds = {t.kind for t in scene.targets}
     for name, kind in KINDS.items():
         if kinds & set(kind.scene_targets):
@@ -123,8 +125,10 @@ def default_features(scene: Scene) -> str:
 
 
 # --------------------------------------------------------------------------- pose from known targets
-def estimate_camera_pose(image, camera: Camera, scene: Scene, matchers: dict | None = None, wTc_pred=None):
+def estimate_camera_pose(image, camera: Camera, scene: Scene | TargetSet, matchers: dict | None = None, wTc_pred=None):
     """``wTc`` from the known targets seen in ``image`` (tags, else dots, else poster), or None.
+
+    ``w`` is the frame of ``scene``'s targets: a scene's world, or a target file's own frame.
 
     Returns ``(wTc, how, reproj_px)``. With a prediction ``wTc_pred``, an ambiguous planar pose
     (the two IPPE solutions fit about equally well: small or far targets) is resolved by taking
@@ -205,28 +209,45 @@ def _dots_pose(image, camera, target: Dots, wTc_pred=None):
 
 # --------------------------------------------------------------------------- reference from scene
 def reference_from_scene(image, camera: Camera, scene: Scene, cfg: ServoConfig) -> tuple[Reference, np.ndarray, str]:
-    """Reference (features tied to the scene's geometry) and the desired camera pose ``wTcd``.
+    """:func:`reference_from_targets` with the scene's targets (their frame is the world):
+    ``(reference, wTcd, how)``."""
+    return reference_from_targets(image, camera, scene.target_set(), cfg)
+
+
+def reference_from_targets(
+    image, camera: Camera, targets: TargetSet, cfg: ServoConfig, tTcd=None
+) -> tuple[Reference, np.ndarray, str]:
+    """Reference features tied to the targets' geometry, and the desired camera pose ``tTcd``.
+
+    The pose of the targets is found by PnP in ``image`` (tags, else dots, else poster:
+    :func:`estimate_camera_pose`), then the kind ties each reference feature to the targets'
+    features projected at that pose (``kind.from_scene``): 3D points in the targets' frame,
+    planes in the desired camera frame. Nothing comes from a renderer. ``tTcd`` given (tests:
+    the true pose) skips the PnP. ``targets`` is a :class:`vservo.scenes.TargetSet` (a target
+    file, or a scene's targets in the world frame).
 
     Raises ``ValueError`` naming what was not found when the image shows no known target or
     too few of the chosen features.
     """
-    wTcd, how, err = estimate_camera_pose(image, camera, scene)
-    if wTcd is None:
-        kinds = sorted({t.kind for t in scene.targets})
+    how = "given"
+    if tTcd is None:
+        tTcd, how, _ = estimate_camera_pose(image, camera, targets)
+    if tTcd is None:
         raise ValueError(
-            f"reference image: no known target of scene {scene.name!r} found ({', '.join(kinds)}); "
+            f"reference image: no known target of {targets.name!r} found ({', '.join(targets.kinds())}); "
             "cannot tell where the goal is"
         )
+    wTcd = np.asarray(tTcd, float)
     kind = get_kind(cfg.features)
     base = build_reference(image, camera, replace(cfg, scheme="ibvs"), min_features=1)
     meas = base.measurement
-    truth = scene.truth(wTcd, camera)
+    truth = targets.truth(wTcd, camera)
     cdTw = inv_T(wTcd)
-    tie = kind.from_scene(meas, truth, scene, wTcd)
+    tie = kind.from_scene(meas, truth, targets.seen_with(camera), wTcd)
     need = max(kind.defaults.reference_min, get_scheme(cfg.scheme).min_features)
     if tie.found < need:
         raise ValueError(
-            f"reference image: found {tie.found} {kind.name} on the scene's targets (need at least {need})"
+            f"reference image: found {tie.found} {kind.name} on the targets of {targets.name!r} (need at least {need})"
         )
     sub = meas.subset(np.array(tie.keep))
     if tie.points_w:
@@ -268,6 +289,11 @@ class _Outputs:
         self.log = CsvLog(run.file("log.csv", "log") if run else None, LOG_COLUMNS)
         self.flog = CsvLog(run.file("features.csv", "features_log") if run else None, FEATURE_LOG_COLUMNS)
         self.video = VideoOut(run.file("video.mp4", "video"), 1.0 / dt) if (run and opt.video) else None
+        self.bag = None
+        if run and opt.bag:
+            from ._bag import RunBag
+
+            self.bag = RunBag(run.file("run.mcap", "bag"), opt.scene.camera)
         self.frames_dir = None
         if run and opt.save_frames:
             self.frames_dir = run.path / "frames"
@@ -279,6 +305,16 @@ class _Outputs:
         self.flog.close()
         if self.video is not None:
             self.video.close()
+        if self.bag is not None:
+            self.bag.close()
+
+    def to_bag(self, frame, phase: str, status: str, v: float, omega: float, q) -> None:
+        """One step into the bag: the frame, the command, phase and status, the true pose."""
+        if self.bag is not None:
+            self.bag.frame(frame.t, frame.image, phase)
+            self.bag.command(frame.t, v, omega)
+            self.bag.state(frame.t, phase, status)
+            self.bag.odometry(frame.t, q, v, omega)
 
 
 FEATURE_LOG_COLUMNS = ["step", "t", "id", "u", "v", "valid", "u_ref", "v_ref"]
@@ -376,6 +412,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
 
     def record_approach(frame, v, w, q_e, res, scale, ref_xy, localized):
         _log_row(outs.log, step_no[0], frame.t, "approach", world.q, q_e, v, w, res, scale, *ref_xy, localized)
+        outs.to_bag(frame, "approach", res.status if res is not None else "", v, w, world.q)
         if outs.video is not None:
             bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
             outs.video.write(annotate(bgr, lines=[f"approach  step {step_no[0]}", fmt_cmd(v, w)]))
@@ -410,6 +447,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
             outs.log, step_no[0], frame.t, "servo", world.q, servo_q_est, res.v, res.omega, res, res.saturation,
             math.nan, math.nan, False,
         )  # fmt: skip
+        outs.to_bag(frame, "servo", res.status, res.v, res.omega, world.q)
         if outs.video is not None:
             outs.video.write(
                 annotate(

@@ -26,6 +26,8 @@ COMMANDS = [
     "replay",
     "sweep",
     "calibrate",
+    "live",
+    "target",
 ]
 
 
