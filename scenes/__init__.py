@@ -9,19 +9,43 @@ Importing ``scenes`` sets ``PYOPENGL_PLATFORM=egl`` (unless already set) before 
 >>> truth = scene.truth(out.wTc)                       # projected ground truth
 """
 
-from ._gl import GLUnavailable, gl_available
-from ._render import RenderOutput, cTgl, render, warm_up
-from ._scene import (
-    Scene,
-    Wall,
-    builtin_scenes,
-    line_rho_theta,
-    load_scene,
-    polygon_area_centroid,
-    scene_from_dict,
-)
-from ._spec import SceneError
-from ._targets import TARGET_TYPES, Checker, Dots, Frame, Poster, Region, Tag, Tape, Target
+from typing import TYPE_CHECKING
+
+from vservo.vision._lazy import attach
+
+# The public names, one list: imported for type checkers here, and on first use at run time
+# (PEP 562 __getattr__ below), so importing the package loads no submodule yet.
+if TYPE_CHECKING:
+    from ._gl import GLUnavailable, gl_available
+    from ._render import RenderOutput, cTgl, render, warm_up
+    from ._scene import (
+        Scene,
+        Wall,
+        builtin_scenes,
+        line_rho_theta,
+        load_robot,
+        load_scene,
+        polygon_area_centroid,
+        robot_from_fields,
+        scene_from_dict,
+    )
+    from ._spec import SceneError
+    from ._targets import (
+        TARGET_TYPES,
+        Checker,
+        Dots,
+        Frame,
+        Poster,
+        Region,
+        Tag,
+        Tape,
+        Target,
+        TargetSet,
+        load_targets,
+        project_targets,
+    )
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "GLUnavailable",
@@ -34,8 +58,10 @@ __all__ = [
     "Wall",
     "builtin_scenes",
     "line_rho_theta",
+    "load_robot",
     "load_scene",
     "polygon_area_centroid",
+    "robot_from_fields",
     "scene_from_dict",
     "SceneError",
     "TARGET_TYPES",
@@ -47,4 +73,7 @@ __all__ = [
     "Tag",
     "Tape",
     "Target",
+    "TargetSet",
+    "load_targets",
+    "project_targets",
 ]

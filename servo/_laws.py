@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.linalg import lapack
 
 from vservo.vision import SE3, Mat, Vec, inv_T, wrap_angle
 
@@ -38,6 +39,7 @@ __all__ = [
     "PosturePBVS",
     "SwitchingIBVSPBVS",
     "robot_pose_error",
+    "posture_command",
 ]
 
 
@@ -121,7 +123,10 @@ def pinv_checked(J, rcond: float = 1e-8) -> Mat:
     J = np.asarray(J, dtype=float)
     if J.size == 0 or not np.all(np.isfinite(J)):
         raise SingularInteraction("interaction matrix is empty or not finite", np.zeros(0), 0, min(J.shape), J)
-    U, S, Vt = np.linalg.svd(J, full_matrices=False)
+    # LAPACK's divide-and-conquer SVD directly: numpy's wrapper costs more than the 8x6 SVD
+    U, S, Vt, info = lapack.dgesdd(J, full_matrices=0)
+    if info != 0:
+        U, S, Vt = np.linalg.svd(J, full_matrices=False)  # did not converge: numpy's fallback path
     rank = int(np.sum(rcond * S[0] < S)) if S[0] > 0 else 0
     if rank < min(J.shape):
         raise SingularInteraction(
@@ -226,13 +231,18 @@ class IBVS:
             Jp = 0.5 * (pinv_checked(J_of(L), self.rcond) + pinv_checked(J_of(s_star.interaction(mask)), self.rcond))
         else:
             Jp = pinv_checked(J_of(Lh), self.rcond)
-        norm = float(np.linalg.norm(e))
+        norm = math.sqrt(float(np.dot(e, e)))
         lam = _gain(self.gain, norm)
         q_law = -lam * (Jp @ e)
         q = q_law
         if self.mu > 0 and t is not None:
             q = continuous_start(q_law, q_law if q_dot0 is None else q_dot0, t, self.mu)
-        margin = stability_margin(J_of(L if L_true is None else np.asarray(L_true, dtype=float)), Jp)
+        if L_true is None and Lh is L and self.L_from == "current":
+            # J Ĵ⁺ with Ĵ = J of full rank (pinv_checked passed) is the identity (K <= M), as is
+            # Ĵ⁺ J (K > M): the margin is exactly 1, no eigenvalue problem to solve.
+            margin = 1.0
+        else:
+            margin = stability_margin(J_of(L if L_true is None else np.asarray(L_true, dtype=float)), Jp)
         if self.warn_margin and not margin > 0:
             warnings.warn(
                 f"{self.mode}: stability margin {margin:.3g} <= 0 (L L̂⁺ not positive)", StabilityWarning, stacklevel=2
@@ -284,6 +294,20 @@ def robot_pose_error(cdTc: SE3, rTc: SE3) -> tuple[float, float, float]:
     return float(rdTr[0, 3]), float(rdTr[1, 3]), math.atan2(rdTr[1, 0], rdTr[0, 0])
 
 
+def posture_command(x: float, y: float, phi: float, gamma=0.5, k=1.0, h=1.0) -> tuple[float, float]:
+    r"""Aicardi et al. (1995) posture law: ``(v, ω)`` from the robot pose ``(x, y, φ)`` in the goal frame.
+
+    ``ρ = |(x, y)|``, ``θ = atan2(-y, -x)``, ``α = θ - φ``;
+    :math:`v = \gamma\cos\alpha\,\rho`,
+    :math:`\omega = k\alpha + \gamma\frac{\cos\alpha\sin\alpha}{\alpha}(\alpha + h\theta)`.
+    """
+    rho = math.hypot(x, y)
+    theta = math.atan2(-y, -x) if rho > 1e-12 else 0.0
+    alpha = wrap_angle(theta - phi)
+    sinc = math.sin(alpha) / alpha if abs(alpha) > 1e-9 else 1.0
+    return gamma * math.cos(alpha) * rho, k * alpha + gamma * math.cos(alpha) * sinc * (alpha + h * theta)
+
+
 @dataclass(frozen=True, eq=False)
 class PosturePBVS:
     r"""PBVS for the unicycle: the estimated pose error drives a posture controller.
@@ -316,13 +340,7 @@ class PosturePBVS:
         cdTc[:3, :3] = f.R
         cdTc[:3, 3] = f.t
         x, y, phi = robot_pose_error(cdTc, self.rTc)
-        rho = math.hypot(x, y)
-        theta = math.atan2(-y, -x) if rho > 1e-12 else 0.0
-        alpha = wrap_angle(theta - phi)
-        sinc = math.sin(alpha) / alpha if abs(alpha) > 1e-9 else 1.0
-        v = self.gamma * math.cos(alpha) * rho
-        w = self.k * alpha + self.gamma * math.cos(alpha) * sinc * (alpha + self.h * theta)
-        q = np.array([v, w])
+        q = np.array(posture_command(x, y, phi, self.gamma, self.k, self.h))
         e = np.array([x, y, phi])
         n = float(np.linalg.norm(e))
         return ServoStep(

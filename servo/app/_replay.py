@@ -10,7 +10,9 @@ threaded from frame to frame, so that replaying a teach run's saved frames with 
 Per-frame status (``log.csv``):
 
 - ``ok`` / ``partial``: the step's status (all / some reference features matched);
-- ``lost``: too few features (the pipeline's ``lost`` and ``stop``; ``step_status`` keeps which);
+- ``lost``: too few features (the pipeline's ``lost`` and ``stop``; ``step_status`` keeps which;
+  the summary counts them apart: ``frames_lost`` held waiting to re-acquire, ``frames_stopped``
+  after the hold ran out);
 - ``unreadable``: the frame could not be decoded or has the wrong size; logged with the reason
   in ``detail``, the servo state is not advanced.
 
@@ -142,6 +144,7 @@ class ReplayOptions:
     plots: bool = True
     progress: bool = True
     max_frames: int | None = None
+    bag: bool = False  # the replay as an MCAP ROS 2 bag, run.mcap (:mod:`._bag`)
 
 
 @dataclass
@@ -336,7 +339,12 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
     run = RunFolder(opt.out)
     logf = CsvLog(run.file("log.csv", "log"), LOG_COLUMNS)
     video = VideoOut(run.file("video.mp4", "video"), src.fps or 1.0 / cfg.dt) if opt.video else None
-    counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0}
+    bag = None
+    if opt.bag:
+        from ._bag import RunBag
+
+        bag = RunBag(run.file("run.mcap", "bag"), camera)
+    counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0, "stopped": 0}
     head: dict[str, Any] = {
         "seed": int(s.doc.get("run", {}).get("seed", 0)) if s.doc else 0,
         "reference": str(opt.reference),
@@ -366,8 +374,14 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
 
     def record(fr: Frame, status: str, res: StepResult | None, detail: str) -> None:
         guard.check()  # a signal whose exception was lost (a destructor, a C callback) ends the replay here
+        if status == "stop" or (res is not None and res.status == "stop"):
+            counts["stopped"] += 1  # logged "lost" (the contract's statuses), counted apart
         status = "lost" if status in ("lost", "stop") else status
         logf.write(_row(fr, status, res, detail, K))
+        if bag is not None and fr.image is not None and res is not None:
+            bag.frame(fr.t, fr.image, "servo")
+            bag.command(fr.t, res.v, res.omega)
+            bag.state(fr.t, "servo", status)
         if video is not None:
             video.write(_annotated(fr, status, res, detail, reference, cfg, camera))
         counts[status] += 1
@@ -403,6 +417,8 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
                 logf.close()
                 if video is not None:
                     video.close()
+                if bag is not None:
+                    bag.close()
                 src.close()
                 if video is None:
                     run.outputs.pop("video", None)
@@ -412,7 +428,8 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
                     frames=n,
                     frames_ok=counts["ok"],
                     frames_partial=counts["partial"],
-                    frames_lost=counts["lost"],
+                    frames_lost=counts["lost"] - counts["stopped"],
+                    frames_stopped=counts["stopped"],
                     frames_unreadable=counts["unreadable"],
                     fps=n / wall if wall > 0 and n else math.nan,
                     stop_rule="interrupted" if interrupted else state["rule"],

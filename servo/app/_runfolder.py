@@ -36,6 +36,7 @@ __all__ = [
     "fresh_folder",
     "finish_failed",
     "TEACH_OUTPUTS",
+    "GOAL_OUTPUTS",
     "REPLAY_OUTPUTS",
 ]
 
@@ -55,6 +56,8 @@ TEACH_OUTPUTS = (
     "run.mcap",
     "frames/",
 )
+#: what ``teach --target`` writes into its goal folder
+GOAL_OUTPUTS = ("reference.png", "camera.yaml", "target.toml", "config.toml")
 #: what ``replay`` writes into its folder
 REPLAY_OUTPUTS = ("log.csv", "summary.json", "video.mp4", "replay.png", "run.mcap")
 
@@ -266,8 +269,6 @@ class RunFolder:
             raise ValueError(f"--out: {self.path} exists and is not a folder")
         self.path.mkdir(parents=True, exist_ok=True)
         self.outputs: dict[str, str] = {}
-        # first of all: no earlier run's summary may stand beside this run's log
-        self.write_summary({"converged": False, "stop_rule": None}, status="running")
 
     def file(self, name: str, key: str | None = None) -> Path:
         p = self.path / name

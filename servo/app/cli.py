@@ -36,7 +36,21 @@ from ._cliutil import (
 )
 from ._signals import Interrupted, Interrupts, exit_code_of
 
-COMMANDS = ["scenes", "snapshot", "features", "sim", "profile", "track", "teach", "demo", "replay", "sweep"]
+COMMANDS = [
+    "scenes",
+    "snapshot",
+    "features",
+    "sim",
+    "profile",
+    "track",
+    "teach",
+    "demo",
+    "replay",
+    "sweep",
+    "calibrate",
+    "live",
+    "target",
+]
 
 #: errno values of an OSError that are the user's path at fault (exit 2), not ours
 _PATH_ERRNOS = {
@@ -69,7 +83,14 @@ def _load(name: str):
     return importlib.import_module(f".cmd_{name}", __package__)
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+def build_parser(only: str | None | bool = True) -> tuple[argparse.ArgumentParser, dict]:
+    """The parser and the command modules.
+
+    ``only``: ``True`` (default) adds every command's arguments; a command name adds that
+    command's only, and ``None`` none (the other subcommands are listed with their help line):
+    ``add_arguments`` may import what its choices need (a registry, a library), which a start
+    of ``vservo --help`` or of another command should not pay for.
+    """
     parser = _Parser(
         prog="vservo",
         description="Visual servoing for wheeled mobile robots: teach by showing, approach, servo.",
@@ -81,10 +102,21 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     for name in COMMANDS:
         mod = _load(name)
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
-        mod.add_arguments(p)
+        if only is True or only == name:
+            mod.add_arguments(p)
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of an error")
         modules[name] = mod
     return parser, modules
+
+
+def _command_in(argv) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is one), or None."""
+    for word in argv:
+        if word in COMMANDS:
+            return word
+        if not word.startswith("-"):
+            return None
+    return None
 
 
 def _subparser(parser: argparse.ArgumentParser, command: str | None):
@@ -100,8 +132,7 @@ def join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> li
     argparse takes any token that starts with ``-`` and is not a plain negative number for an
     option, so a pose ``-0.3,0.5,29`` (the README's syntax) would be "expected one argument".
     """
-    command = next((a for a in argv if a in COMMANDS), None)
-    sub = _subparser(parser, command)
+    sub = _subparser(parser, _command_in(argv))
     takes_value: set[str] = set()
     for p in (parser, sub):
         if p is None:
@@ -173,9 +204,9 @@ def report_error(command: str | None, code: int, msg: str, inp: str | None, as_j
 
 def main(argv=None) -> int:
     argv = [str(a) for a in (sys.argv[1:] if argv is None else argv)]
-    parser, modules = build_parser()
+    command = _command_in(argv)
+    parser, modules = build_parser(only=command)
     argv = join_negative_values(parser, argv)
-    command = next((a for a in argv if a in COMMANDS), None)
     as_json = "--json" in argv
     debug = "--debug" in argv
     try:

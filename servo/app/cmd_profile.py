@@ -9,8 +9,6 @@ import time
 
 import numpy as np
 
-from vservo.control import DiffDrive, InfeasibleProfile, load_path, velocity_profile
-
 from ._cliutil import (
     EXIT_FAILED,
     EXIT_OK,
@@ -54,6 +52,8 @@ def add_arguments(p) -> None:
 
 
 def _parse_wheel(text):
+    from vservo.control import DiffDrive  # the library loads when a command runs, not at start-up
+
     if text is None:
         return None
     try:
@@ -120,6 +120,8 @@ def plot_profile(profile, file) -> None:
 
 
 def run(args) -> int:
+    from vservo.control import InfeasibleProfile, load_path, velocity_profile
+
     wheel = _parse_wheel(args.wheel)
     check_input_file(args.path, "--path", text=True, what="CSV or TOML file")
     written = {"--path": args.path}

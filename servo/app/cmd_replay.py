@@ -17,7 +17,6 @@ from ._cliutil import (
     number,
     read_image_arg,
 )
-from ._runfolder import REPLAY_OUTPUTS, finish_failed, prepare_run_folder
 
 HELP = "replay recorded frames (video, image folder, ROS bag) through the servo step: features, error, command"
 
@@ -51,6 +50,7 @@ def add_arguments(p) -> None:
     p.add_argument("--topic", help="image topic of the bag (default: the raw image topic with the most messages)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video.mp4")
     p.add_argument("--no-plots", action="store_true", help="do not draw replay.png")
+    p.add_argument("--bag", action="store_true", help="also write the replay as an MCAP ROS 2 bag (run.mcap)")
     p.add_argument(
         "--features",
         choices=["dots", "tags", "lines", "regions", "keypoints"],
@@ -71,6 +71,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ._replay import ReplayOptions, run_replay
+    from ._runfolder import REPLAY_OUTPUTS, finish_failed, prepare_run_folder
 
     # the user's files, checked before anything is written; the run checks what they contain
     read_image_arg(args.reference, "--reference")
@@ -95,6 +96,7 @@ def run(args) -> int:
         plots=not args.no_plots,
         progress=not args.json,
         max_frames=args.max_frames,
+        bag=args.bag,
     )
     try:
         summary = run_replay(opt).to_dict()
@@ -106,7 +108,8 @@ def run(args) -> int:
     else:
         print(
             f"replay: {summary['frames']} frames ({summary['frames_ok']} ok, {summary['frames_partial']} partial, "
-            f"{summary['frames_lost']} lost, {summary['frames_unreadable']} unreadable) at "
+            f"{summary['frames_lost']} lost, {summary['frames_stopped']} stopped, "
+            f"{summary['frames_unreadable']} unreadable) at "
             f"{summary['fps']:.0f} frames/s",
             file=sys.stderr,
         )

@@ -5,8 +5,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import cv2
-
 from ._cliutil import add_json_flag, check_camera, check_output_file, emit_json, parse_pose, parse_size
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -39,6 +37,8 @@ def truth_json(truth: dict) -> dict:
 
 
 def run(args) -> int:
+    import cv2  # here, not at start-up
+
     from vservo.scenes import load_scene, render
     from vservo.vision import save_camera
 

@@ -13,16 +13,17 @@ from ._cliutil import (
     add_force_flag,
     add_json_flag,
     check_camera,
+    check_input_file,
     check_output_dir,
     emit_json,
     fmt_value,
     integer,
+    load_camera_arg,
     number,
     parse_pose,
     read_image_arg,
     seed_type,
 )
-from ._runfolder import TEACH_OUTPUTS, finish_failed, prepare_run_folder
 
 HELP = "teach by showing: approach with MPC, then servo on image features, in a rendered scene"
 
@@ -36,19 +37,34 @@ MAX_APPROACH_STEPS = 20_000
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--scene", default="default", help="built-in scene or scene TOML (default: default)")
+    from vservo.servo.kinds import KINDS  # the registry names every kind (no list kept here)
+
+    p.add_argument("--scene", help="built-in scene or scene TOML (default: default; not with --target)")
     p.add_argument("--reference", help="reference image taken at the goal (default: rendered at the scene's goal)")
+    p.add_argument(
+        "--target",
+        metavar="TARGET",
+        help="target file ([[targets]] tables): make a goal folder from the --reference photo, without a scene",
+    )
+    p.add_argument("--camera", metavar="CAM", help="with --target: the calibration of the camera that took the photo")
+    p.add_argument(
+        "--robot",
+        metavar="TOML",
+        help="with --target: the robot and camera mount (a [robot] table as in scene files; default: "
+        "the scene format's defaults, a level camera 0.3 m up, 0.1 m ahead of the axle)",
+    )
     p.add_argument("--start", help="start pose x,y,phi_deg (default: the scene's start)")
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
     p.add_argument(
         "--features",
-        choices=["dots", "tags", "lines", "regions", "keypoints"],
+        choices=list(KINDS),
         help="features to servo on (default: the scene's first kind: dots, tags, lines, regions, keypoints)",
     )
     p.add_argument("--out", required=True, help="run folder to write (new or empty, unless --force)")
     add_force_flag(p)
     p.add_argument("--save-frames", action="store_true", help="save servo-phase frames as lossless PNGs in frames/")
     p.add_argument("--no-video", action="store_true", help="do not write video.mp4")
+    p.add_argument("--bag", action="store_true", help="also write the run as an MCAP ROS 2 bag (run.mcap)")
     p.add_argument(
         "--standoff",
         type=number(0.0, what="a distance [m]"),
@@ -118,7 +134,7 @@ def options_from_args(args, out: Path):
 
     start = parse_pose(args.start, "--start") if args.start else None
     ref = read_image_arg(args.reference, "--reference") if args.reference else None
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene or "default")
     if start is not None:
         scene.check_pose(start, "--start")
     cam = scene.camera
@@ -129,10 +145,12 @@ def options_from_args(args, out: Path):
             "--reference",
         )
     inputs = {"--reference": args.reference}
-    if Path(str(args.scene)).is_file():
+    if args.scene and Path(str(args.scene)).is_file():
         inputs["--scene"] = args.scene
     check_output_dir(out, "--out", inputs)
     check_scene(scene, start or scene.start, args.dt, args.standoff, ref is not None)
+    from ._runfolder import TEACH_OUTPUTS, prepare_run_folder
+
     prepare_run_folder(out, getattr(args, "force", False), TEACH_OUTPUTS)  # last: nothing refused after it
     return TeachOptions(
         scene=scene,
@@ -150,6 +168,7 @@ def options_from_args(args, out: Path):
         plots=True,
         max_servo_steps=args.max_steps,
         progress=not args.json,
+        bag=getattr(args, "bag", False),
     )
 
 
@@ -181,6 +200,7 @@ def report(summary: dict, as_json: bool) -> int:
 
 def execute(opt, as_json: bool) -> tuple[int, dict]:
     """Run teach, report it; a run that raised leaves a finished summary saying why."""
+    from ._runfolder import finish_failed
     from ._teach import run_teach
 
     try:
@@ -191,6 +211,51 @@ def execute(opt, as_json: bool) -> tuple[int, dict]:
     return report(summary, as_json), summary
 
 
+def run_goal(args) -> int:
+    """``teach --target``: the goal folder from a real photo (no scene, no motion)."""
+    from vservo.scenes import SceneError, load_robot, load_targets
+
+    from ._goal import make_goal
+    from ._pipeline import ServoConfig
+    from ._runfolder import GOAL_OUTPUTS, prepare_run_folder
+    from ._teach import default_features
+
+    if args.scene is not None:
+        raise UserError("--scene: not with --target (a goal from a photo needs no scene)")
+    if not args.reference or not args.camera:
+        raise UserError("--target: needs --reference PHOTO and --camera CAM")
+    photo = read_image_arg(args.reference, "--reference")
+    camera = load_camera_arg(args.camera, "--camera")
+    check_input_file(args.target, "--target", text=True, what="TOML file")
+    if args.robot is not None:
+        check_input_file(args.robot, "--robot", text=True, what="TOML file")
+    inputs = {"--reference": args.reference, "--camera": args.camera, "--target": args.target, "--robot": args.robot}
+    out = check_output_dir(args.out, "--out", inputs)
+    try:
+        targets = load_targets(args.target)
+        robot = load_robot(args.robot)  # None: the scene format's defaults
+    except SceneError as exc:
+        raise UserError(str(exc)) from None
+    features = args.features or default_features(targets)
+    cfg = ServoConfig.defaults_for(args.scheme, features, dt=args.dt, robot=robot)
+    prepare_run_folder(out, args.force, GOAL_OUTPUTS)
+    res = make_goal(photo, camera, targets, cfg, out, robot=robot)
+    d = res.to_dict()
+    if args.json:
+        emit_json(d)
+    else:
+        print(
+            f"teach: goal folder {res.goal_dir}/ ({res.n_features} {res.features}, target found by {res.goal_from})",
+            file=sys.stderr,
+        )
+    return EXIT_OK
+
+
 def run(args) -> int:
+    if args.target:
+        return run_goal(args)
+    for name in ("camera", "robot"):
+        if getattr(args, name):
+            raise UserError(f"--{name}: only with --target (a scene has its own camera and robot)")
     opt = options_from_args(args, check_output_dir(args.out, "--out"))
     return execute(opt, args.json)[0]

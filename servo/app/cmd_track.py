@@ -8,14 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vservo.control import (
-    BUILTIN_TRAJECTORIES,
-    builtin_trajectory,
-    load_trajectory_csv,
-    make_tracker,
-    read_csv_columns,
-    track,
-)
+from vservo.control import BUILTIN_TRAJECTORIES  # the library itself loads in run()
 
 from ._cliutil import (
     EXIT_FAILED,
@@ -184,6 +177,8 @@ def _check_steps(duration: float, Ts: float, horizon: int, source: str) -> None:
 
 
 def run(args) -> int:
+    from vservo.control import builtin_trajectory, load_trajectory_csv, make_tracker, read_csv_columns, track
+
     out_dir = check_output_dir(args.out, "--out", {"--trajectory": args.trajectory}) if args.out else None
     q_start = parse_pose(args.start, "--start") if args.start is not None else None
     if args.trajectory in BUILTIN_TRAJECTORIES:

@@ -80,6 +80,7 @@ def test_fresh_folder_numbers_a_taken_name(tmp_path):
 
 def test_summary_is_running_from_the_start_then_done(tmp_path):
     run = RunFolder(tmp_path / "r")
+    run.write_summary({"converged": False}, status="running")
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert s["status"] == "running" and s["converged"] is False
     run.write_summary({"converged": True})
@@ -88,7 +89,7 @@ def test_summary_is_running_from_the_start_then_done(tmp_path):
 
 
 def test_a_run_that_raised_leaves_no_running_summary(tmp_path):
-    RunFolder(tmp_path / "r")
+    RunFolder(tmp_path / "r").write_summary({"converged": False}, status="running")
     finish_failed(tmp_path / "r", ValueError("reference image: no known target\nmore"))
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert s["status"] == "done" and s["converged"] is False
