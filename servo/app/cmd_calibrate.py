@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._cliutil import EXIT_FAILED, UserError, add_json_flag, emit_json
+from ._cliutil import EXIT_FAILED, UserError, add_json_flag, check_output_file, emit_json
 
 HELP = "camera calibration from chessboard or ChArUco views (image files, folders or a video)"
 log = logging.getLogger("vservo")
@@ -66,7 +66,10 @@ def run(args) -> int:
         board = V.parse_board(args.board)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    out = Path(args.out)
+    inputs = {f"INPUT {k}": v for k, v in enumerate(args.inputs)}
+    out = check_output_file(args.out, "--out", (".yaml", ".yml", ".xml", ".json"), inputs)
+    if args.plot:
+        check_output_file(args.plot, "--plot", (".png", ".pdf", ".svg"), {**inputs, "--out": args.out})
     if out.exists() and not args.force:
         raise UserError(f"--out {args.out}: exists (give --force to overwrite)")
     if out.is_dir():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, emit_json
+from ._cliutil import EXIT_FAILED, EXIT_OK, UserError, add_json_flag, check_output_dir, emit_json, integer, number
 
 HELP = "drive to a goal on a real camera: approach when far, servo when near; one JSON command per frame"
 
@@ -27,7 +27,7 @@ def add_arguments(p) -> None:
     )
     p.add_argument(
         "--timeout",
-        type=float,
+        type=number(0.0, lo_open=True, what="a number of seconds"),
         default=None,
         metavar="S",
         help="seconds without a frame before the zero command and the stop (default 0.5)",
@@ -36,8 +36,13 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--bag", action="store_true", help="with --record: also write the run as an MCAP ROS 2 bag (run.mcap)"
     )
-    p.add_argument("--standoff", type=float, default=0.3, help="pre-goal distance behind the goal [m] (default 0.3)")
-    p.add_argument("--max-steps", type=int, default=None, help="servo-phase step limit (default: none)")
+    p.add_argument(
+        "--standoff",
+        type=number(0.0, what="a distance [m]"),
+        default=0.3,
+        help="pre-goal distance behind the goal [m] (default 0.3)",
+    )
+    p.add_argument("--max-steps", type=integer(1), default=None, help="servo-phase step limit (default: none)")
     add_json_flag(p)
 
 
@@ -46,6 +51,10 @@ def run(args) -> int:
 
     from ._live import DEFAULT_TIMEOUT_S, LiveOptions, run_live
 
+    if not Path(args.goal).is_dir():
+        raise UserError(f"--goal {args.goal}: expected a goal folder (vservo teach --target), got no such folder")
+    if args.record:
+        check_output_dir(args.record, "--record", {"--goal": args.goal, "--source": args.source})
     timeout = DEFAULT_TIMEOUT_S if args.timeout is None else args.timeout
     if not timeout > 0:
         raise UserError(f"--timeout: expected a number of seconds > 0, got {args.timeout}")

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-from ._cliutil import EXIT_OK, UserError, add_json_flag, emit_json
+from ._cliutil import EXIT_OK, UserError, add_json_flag, check_input_file, check_output_file, emit_json, number
 
 HELP = "target files: 'vservo target print TARGET.toml --out tag.png' draws the targets to scale for printing"
 
@@ -17,8 +16,18 @@ def add_arguments(p) -> None:
     p.add_argument("action", choices=["print"], help="print: draw the target file to scale as a PNG")
     p.add_argument("target", metavar="TARGET", help="target file ([[targets]] tables in the target's frame)")
     p.add_argument("--out", required=True, metavar="PNG", help="image to write (never overwritten without --force)")
-    p.add_argument("--dpi", type=float, default=300.0, help="print resolution, dots per inch (default 300)")
-    p.add_argument("--margin", type=float, default=0.01, help="white margin around the targets [m] (default 0.01)")
+    p.add_argument(
+        "--dpi",
+        type=number(30.0, 2400.0, what="a resolution [dpi]"),
+        default=300.0,
+        help="print resolution, dots per inch (default 300)",
+    )
+    p.add_argument(
+        "--margin",
+        type=number(0.0, 1.0, what="a margin [m]"),
+        default=0.01,
+        help="white margin around the targets [m] (default 0.01)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     add_json_flag(p)
 
@@ -32,7 +41,8 @@ def run(args) -> int:
         raise UserError(f"--dpi: expected 30 to 2400 dots per inch, got {args.dpi}")
     if not 0 <= args.margin <= 1:
         raise UserError(f"--margin: expected 0 to 1 m, got {args.margin}")
-    out = Path(args.out)
+    check_input_file(args.target, "TARGET", text=True, what="TOML file")
+    out = check_output_file(args.out, "--out", (".png",), {"TARGET": args.target})
     if out.exists() and not args.force:
         raise UserError(f"--out: {out} exists (use --force to overwrite)")
     if out.suffix.lower() != ".png":
