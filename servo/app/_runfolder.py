@@ -113,13 +113,19 @@ def fresh_folder(path) -> Path:
 
 
 def finish_failed(path, exc: BaseException) -> None:
-    """Replace a ``"running"`` summary left by a run that raised: ``"done"``, not converged, and
-    why (``stop_rule = "interrupted"`` for SIGINT / SIGTERM, else ``error``)."""
+    """Replace a ``"running"`` summary left by a run that raised (or write one, if the run was cut
+    before its first summary): ``"done"``, not converged, and why (``stop_rule = "interrupted"``
+    for SIGINT / SIGTERM, else ``error``)."""
     p = Path(path) / "summary.json"
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, ValueError):
-        return
+    if not p.exists():  # cut before the first summary: one is written if the run wrote anything
+        if not p.parent.is_dir() or not any(p.parent.iterdir()):
+            return
+        doc: dict = {"status": "running", "converged": False}
+    else:
+        try:
+            doc = json.loads(p.read_text())
+        except (OSError, ValueError):
+            return
     if not isinstance(doc, dict) or doc.get("status") != "running":
         return
     doc.update(status="done", converged=False)

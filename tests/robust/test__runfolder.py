@@ -117,3 +117,14 @@ def test_log_rows_reach_the_file_at_once(tmp_path):
     with pytest.raises(ValueError, match="closed"):
         log.write({"step": 2})
     assert os.path.getsize(tmp_path / "log.csv") == len(b'step,v,phase\r\n0,0.25,"a,b"\r\n1,nan,x\r\n')
+
+
+def test_a_run_cut_before_its_first_summary_gets_one(tmp_path):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "log.csv").write_text("step\n")
+    finish_failed(d, KeyboardInterrupt())
+    s = json.loads((d / "summary.json").read_text())
+    assert s["status"] == "done" and s["stop_rule"] == "interrupted" and s["interrupted"] is True
+    finish_failed(tmp_path / "empty-or-missing", KeyboardInterrupt())
+    assert not (tmp_path / "empty-or-missing").exists()
