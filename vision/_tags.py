@@ -13,7 +13,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from ._image import as_gray
+from ._image import as_gray, edge_offsets, fit_line_tls
 
 __all__ = ["TagSet", "detect_tags", "refine_quad_edges", "TAG_FAMILIES", "tag_corner_ids", "tag_families_in"]
 
@@ -61,11 +61,6 @@ def tag_corner_ids(tag_ids) -> list[str]:
     return [f"tag{int(i)}:{k}" for i in tag_ids for k in range(4)]
 
 
-#: Step between OpenCV's adaptive-threshold window sizes (3 .. 23 px) for the detection that the
-#: edge refinement starts from: 20 gives windows 3 and 23 (OpenCV's default 10 adds 13).
-_THRESH_WIN_STEP = 20
-
-
 @lru_cache(maxsize=16)
 def _detector(family: str, refine: str, win: int) -> cv2.aruco.ArucoDetector:
     params = cv2.aruco.DetectorParameters()
@@ -78,10 +73,6 @@ def _detector(family: str, refine: str, win: int) -> cv2.aruco.ArucoDetector:
     params.cornerRefinementWinSize = win
     params.cornerRefinementMaxIterations = 50
     params.cornerRefinementMinAccuracy = 0.005
-    if refine == "none":  # the start of our edge refinement (and refine="none")
-        # two adaptive-threshold windows (3 and 23 px) instead of OpenCV's three (3, 13, 23):
-        # the same tags found on the rendered test sets (0.3-2.7 m), 27 % less detection time
-        params.adaptiveThreshWinSizeStep = _THRESH_WIN_STEP
     return cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(TAG_FAMILIES[family]), params)
 
 
@@ -119,7 +110,18 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
     ids = np.asarray(ids).ravel().astype(int)
     cs = np.array([np.asarray(c, float).reshape(4, 2) for c in corners])
     if refine == "edges":
-        cs = _refine_edges_iterated(gray, cs, 2 + _BITS.get(family, 6))
+        cells = 2 + _BITS.get(family, 6)
+        for i in range(len(cs)):
+            q0 = cs[i].copy()
+            for _ in range(3):  # re-centre the profiles on the refined sides
+                q1 = refine_quad_edges(gray, cs[i], cells=cells)
+                moved = float(np.max(np.linalg.norm(q1 - cs[i], axis=1)))
+                cs[i] = q1
+                if moved < 0.05:
+                    break
+            cell = np.mean(np.linalg.norm(q0 - np.roll(q0, -1, axis=0), axis=1)) / cells
+            if np.max(np.linalg.norm(cs[i] - q0, axis=1)) > max(3.0, 0.8 * cell):
+                cs[i] = q0  # refinement ran away: keep OpenCV's corners
     order = np.argsort(ids, kind="stable")
     ids, cs = ids[order], cs[order]
     _, first = np.unique(ids, return_index=True)
@@ -176,180 +178,41 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
     ndarray (4, 2)
         Refined corners [px]; the input is returned unchanged where a side cannot be fitted.
     """
-    q = np.asarray(quad_px, float).reshape(1, 4, 2)
-    return _refine_quads(as_gray(gray), q, cells, n_samples)[0]
-
-
-#: Sampling step along the edge profiles [px] (the crossing is interpolated linearly between
-#: samples), as ``edge_offsets``' default.
-_PROFILE_STEP = 0.25
-
-
-def _refine_edges_iterated(gray: np.ndarray, quads: np.ndarray, cells: int) -> np.ndarray:
-    """Edge refinement of all quads of an image: up to two centring passes of
-    :func:`_refine_quads` (``_CENTRING_SAMPLES`` profiles per side, plain line fits; a quad
-    leaves once its corners move < 0.05 px), so that the profiles straddle the sides, then
-    one full pass (``_FINAL_SAMPLES`` profiles, outlier rejection). A quad whose corners ran
-    more than ``max(3, 0.8 cell)`` px from OpenCV's keeps OpenCV's."""
-    q0 = np.array(quads, float).reshape(-1, 4, 2)
-    q = q0.copy()
-    active = np.ones(len(q), bool)
-    for _ in range(2):
-        if not active.any():
-            break
-        idx = np.flatnonzero(active)
-        q1 = _refine_quads(gray, q[idx], cells, _CENTRING_SAMPLES, robust=False)
-        moved = np.hypot(*(q1 - q[idx]).transpose(2, 0, 1)).max(axis=1)
-        q[idx] = q1
-        active[idx[moved < 0.05]] = False
-    q = _refine_quads(gray, q, cells, _FINAL_SAMPLES)
-    cell = np.linalg.norm(q0 - q0[:, _NEXT], axis=2).mean(axis=1) / cells
-    ran = np.linalg.norm(q - q0, axis=2).max(axis=1) > np.maximum(3.0, 0.8 * cell)
-    q[ran] = q0[ran]  # refinement ran away: keep OpenCV's corners
-    return q
-
-
-#: Profiles per side in the centring passes (they only need the sides to 0.1-0.4 px) and in
-#: the final pass (more profiles average the noise of the crossings: 24 -> 40 lowered the
-#: rendered-truth corner error by 0.001-0.002 px).
-_CENTRING_SAMPLES = 16
-_FINAL_SAMPLES = 40
-
-
-def _refine_quads(
-    gray: np.ndarray, quads: np.ndarray, cells: int, n_samples: int = 40, robust: bool = True
-) -> np.ndarray:
-    """One refinement pass of M quads (M, 4, 2), vectorised over quads, sides and profiles.
-
-    Per side: ``n_samples`` profiles across it (bilinear, one ``cv2.remap`` for the image),
-    the mid-level crossing of each (dark inside -> light outside), a total-least-squares line
-    through the crossings (with ``robust``: one outlier-rejection pass), and the corners as
-    intersections of adjacent lines. A quad keeps its input corners where a side is under
-    4 px, has fewer than 5 valid profiles, or the new corners move more than
-    ``max(3, 0.8 cell)`` px. Points are complex numbers ``x + iy`` here.
-    """
-    q = np.asarray(quads, float)
-    M = len(q)
-    if M == 0:
-        return q.copy()
-    z = q[..., 0] + 1j * q[..., 1]  # (M, 4) corners; side k runs from corner k to k+1
-    e = z[:, _NEXT] - z
-    L = np.abs(e)
-    side = L.mean(axis=1)
-    R = np.clip(0.7 * side / cells, 1.0, 4.0)  # profile half-length per quad [px]
-    good = (L >= 4).all(axis=1)
-    L = np.maximum(L, 1e-9)
-    nrm = -1j * e / L  # (dy, -dx): a unit normal, flipped below to point outwards
-    nrm *= np.where((np.conj(nrm) * (z + 0.5 * e - z.mean(axis=1, keepdims=True))).real < 0, -1.0, 1.0)
-    m = np.minimum(0.15, 1.5 * R[:, None] / L + 0.05)  # (M, 4) margins at the side ends
-    P = z[..., None] + e[..., None] * (m[..., None] + (1.0 - 2.0 * m[..., None]) * np.linspace(0.0, 1.0, n_samples))
-    # profiles: s = -R + step * j (as edge_offsets: np.arange(-R, R, step)); past a quad's own
-    # ns samples they repeat its last one, so no crossing can appear there
-    ns = np.floor(2.0 * R / _PROFILE_STEP + 1e-9).astype(int) + 1
-    K = int(ns.max())
-    s = -R[:, None] + _PROFILE_STEP * np.minimum(np.arange(K)[None, :], (ns - 1)[:, None])  # (M, K)
-    pts = (P[..., None] + s[:, None, None, :] * nrm[..., None, None]).reshape(-1, K)
-    prof = cv2.remap(
-        gray,
-        pts.real.astype(np.float32),
-        pts.imag.astype(np.float32),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )  # (M*4*n, K) float32
-    off, ok = _crossings(prof.reshape(M, 4 * n_samples, K), R, ns, min_step=15.0)
-    off = off.reshape(M, 4, n_samples)
-    ok = ok.reshape(M, 4, n_samples)
-    good &= (ok.sum(axis=2) >= 5).all(axis=1)
-    E = P + off * nrm[..., None]  # edge points (M, 4, n); off = 0 where not ok
-    Ex, Ey = E.real, E.imag
-    cx, cy, lx, ly = _tls_lines(Ex, Ey, ok.astype(float))
-    if robust:
-        cx, cy, lx, ly = _refit_without_outliers(Ex, Ey, ok, cx, cy, lx, ly)
-    # lines n . x = n . c; corner k: side (k-1 -> k) with side (k -> k+1), by Cramer's rule
-    rhs = lx * cx + ly * cy
-    a1, b1, c1 = lx[:, _PREV], ly[:, _PREV], rhs[:, _PREV]
-    det = a1 * ly - lx * b1
-    good &= (np.abs(det) >= 1e-12).all(axis=1)
-    det = np.where(det == 0, 1.0, det)
-    out = np.stack([(c1 * ly - rhs * b1) / det, (a1 * rhs - lx * c1) / det], axis=-1)
-    moved = np.hypot(out[..., 0] - q[..., 0], out[..., 1] - q[..., 1]).max(axis=1)
-    good &= np.isfinite(moved) & (moved <= np.maximum(3.0, 0.8 * side / cells))
-    return np.where(good[:, None, None], out, q)
-
-
-def _refit_without_outliers(Ex, Ey, ok, cx, cy, lx, ly):
-    """The lines fitted again without the crossings farther than 3 robust sigmas (>= 0.05 px)
-    from them, where that leaves at least 5 (else the first fit stands)."""
-    absr = np.abs((Ex - cx[..., None]) * lx[..., None] + (Ey - cy[..., None]) * ly[..., None])
-    # median of |r| over the valid profiles of each side (invalid ones sorted to the end)
-    srt = np.sort(np.where(ok, absr, np.inf), axis=2)
-    cnt = ok.sum(axis=2)
-    med = (
-        0.5
-        * (
-            np.take_along_axis(srt, (np.maximum(cnt - 1, 0) // 2)[..., None], 2)
-            + np.take_along_axis(srt, (cnt // 2)[..., None], 2)
-        )[..., 0]
-    )
-    keep = ok & (absr <= np.maximum(3.0 * 1.4826 * med, 0.05)[..., None])
-    nk = keep.sum(axis=2)
-    refit = (nk < cnt) & (nk >= 5)  # some outliers, enough left: fit again without them
-    if refit.any():
-        c2x, c2y, l2x, l2y = _tls_lines(Ex, Ey, keep.astype(float))
-        cx, cy = np.where(refit, c2x, cx), np.where(refit, c2y, cy)
-        lx, ly = np.where(refit, l2x, lx), np.where(refit, l2y, ly)
-    return cx, cy, lx, ly
-
-
-_NEXT = np.array([1, 2, 3, 0])
-_PREV = np.array([3, 0, 1, 2])
-
-
-def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: float):
-    """Mid-level crossing nearest 0 of each profile (dark -> light), as ``edge_offsets``.
-
-    ``prof`` (M, r, K): r profiles per quad sampled at ``s = -half + step * j`` [px], of which
-    the first ``ns`` (M,) are distinct (the rest repeat the last one). The dark and light
-    levels are the means of the first and last ``clip(ns // 4, 1, 3)`` samples. Returns
-    (offset [px] (M, r), ok (M, r)); invalid offsets are 0.
-    """
-    M, r, K = prof.shape
-    k = np.clip(ns // 4, 1, 3)
-    q = np.arange(M)[:, None]
-    w3 = (np.arange(3)[None, :] < k[:, None]) / k[:, None]  # (M, 3) weights of the 3 end samples
-    tail = np.maximum(ns[:, None] - k[:, None] + np.arange(3)[None, :], 0)  # (M, 3) the last k samples
-    lo = np.einsum("mjr,mj->mr", prof[q, :, np.arange(3)[None, :]], w3)
-    hi = np.einsum("mjr,mj->mr", prof[q, :, tail], w3)
-    mid = 0.5 * (lo + hi)
-    above = prof > mid[..., None]
-    ch = above[..., 1:] != above[..., :-1]
-    # the change nearest the profile centre: largest weight K - |j - centre| where it changes
-    centre = (half / _PROFILE_STEP - 0.5)[:, None]
-    wgt = (K - np.abs(np.arange(K - 1)[None, :] - centre)).astype(np.float32)[:, None, :]  # (M, 1, K-1) > 0
-    score = ch * wgt
-    jj = np.argmax(score, axis=2)  # (M, r)
-    crossed = np.take_along_axis(score, jj[..., None], axis=2)[..., 0] > 0
-    flat = (np.arange(M * r) * K).reshape(M, r) + jj
-    pf = prof.reshape(-1)
-    p0 = pf[flat] - mid
-    den = p0 - (pf[flat + 1] - mid)  # non-zero where the profile crosses mid between j and j+1
-    off = -half[:, None] + _PROFILE_STEP * (jj + p0 / np.where(crossed, den, 1.0))
-    ok = ((hi - lo) > min_step) & crossed & (np.abs(off) < half[:, None])
-    return np.where(ok, off, 0.0), ok
-
-
-def _tls_lines(Ex: np.ndarray, Ey: np.ndarray, w: np.ndarray):
-    """Weighted total-least-squares lines through points (Ex, Ey) (..., n): centre (cx, cy) and
-    unit normal (lx, ly), each (...,). The normal is the minor axis of the 2x2 scatter matrix,
-    in closed form (the major axis has angle ``atan2(2 Sxy, Sxx - Syy) / 2``)."""
-    ws = np.maximum(w.sum(axis=-1), 1e-300)
-    cx = (w * Ex).sum(axis=-1) / ws
-    cy = (w * Ey).sum(axis=-1) / ws
-    Dx = Ex - cx[..., None]
-    Dy = Ey - cy[..., None]
-    wDx = w * Dx
-    sxx = (wDx * Dx).sum(axis=-1)
-    syy = (w * Dy * Dy).sum(axis=-1)
-    sxy = (wDx * Dy).sum(axis=-1)
-    th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    return cx, cy, -np.sin(th), np.cos(th)
+    q = np.asarray(quad_px, float).reshape(4, 2)
+    centre = q.mean(axis=0)
+    side = float(np.mean(np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)))
+    R = float(np.clip(0.7 * side / cells, 1.0, 4.0))
+    lines = []
+    for k in range(4):
+        a, b = q[k], q[(k + 1) % 4]
+        L = float(np.linalg.norm(b - a))
+        if L < 4:
+            return q
+        d = (b - a) / L
+        nrm = np.array([d[1], -d[0]])
+        if np.dot(nrm, 0.5 * (a + b) - centre) < 0:
+            nrm = -nrm  # outward
+        m = min(0.15, 1.5 * R / L + 0.05)
+        t = np.linspace(m, 1 - m, n_samples)
+        P = a[None] + (t * L)[:, None] * d[None]  # (n, 2) points on the side
+        off, ok = edge_offsets(gray, P, nrm, R)  # dark inside -> light outside
+        if ok.sum() < 5:
+            return q
+        E = P[ok] + off[ok, None] * nrm[None]
+        for _ in range(2):  # TLS line fit with one outlier-rejection pass
+            c, n_l = fit_line_tls(E)
+            r = (E - c) @ n_l
+            keep = np.abs(r) <= max(3 * np.median(np.abs(r)) * 1.4826, 0.05)
+            if keep.all() or keep.sum() < 5:
+                break
+            E = E[keep]
+        lines.append(np.array([n_l[0], n_l[1], -n_l @ c]))
+    out = np.empty((4, 2))
+    for k in range(4):
+        p = np.cross(lines[k - 1], lines[k])  # side (k-1 -> k) with side (k -> k+1)
+        if abs(p[2]) < 1e-12:
+            return q
+        out[k] = p[:2] / p[2]
+    if np.max(np.linalg.norm(out - q, axis=1)) > max(3.0, 0.8 * side / cells):
+        return q
+    return out
