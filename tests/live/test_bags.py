@@ -6,7 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from conftest import N_FRAMES, json_lines, read_rows, vservo
+from _livetools import N_FRAMES, json_lines, read_rows, vservo
 
 
 def _messages(path) -> dict[str, list]:

@@ -16,7 +16,7 @@ import time
 import cv2
 import numpy as np
 import pytest
-from conftest import N_FRAMES, SAMPLE, json_lines, vservo
+from _livetools import N_FRAMES, SAMPLE, json_lines, vservo
 
 from vservo.servo.app import LiveOptions, run_live
 from vservo.vision import Frame
@@ -179,7 +179,7 @@ def test_record_folder(goal, short_video, tmp_path, replay_rows):
     out = tmp_path / "rec"
     rc, stdout, err = vservo("live", "--goal", goal, "--source", short_video, "--record", out)
     assert rc == 1, err
-    from conftest import read_rows
+    from _livetools import read_rows
 
     rows = read_rows(out / "log.csv")
     summary = json.loads((out / "summary.json").read_text())
