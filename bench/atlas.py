@@ -118,6 +118,9 @@ def publish() -> None:
                 (cam_rows if kind == "camera" else teach_rows).append(f"| {name} | not run | | | | | |")
                 continue
             s = json.loads(sj.read_text())
+            if "success_rate" not in s:  # a sweep still running, or one that never got a row
+                (cam_rows if kind == "camera" else teach_rows).append(f"| {name} | no rows yet | | | | | |")
+                continue
             region, outside = _region(s, units)
             if kind == "camera":
                 pm, p95 = _final_errors(folder, "final_position_error_m", 1e3)

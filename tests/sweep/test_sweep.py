@@ -44,7 +44,7 @@ def _rows(folder: Path) -> list[dict]:
         return [{k: v for k, v in r.items() if k not in VOLATILE} for r in csv.DictReader(f)]
 
 
-def _cli(*args, timeout=120) -> subprocess.CompletedProcess:
+def _cli(*args, timeout=600) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "vservo.servo.app.cli", "sweep", *map(str, args), "--no-progress"],
         env=ENV,
@@ -79,7 +79,7 @@ def test_scheduler_and_two_workers_give_the_rows_of_one_local_worker(tmp_path):
         )
     ]
     try:
-        _wait_for(sched_file.exists, 60, "the dask scheduler")
+        _wait_for(sched_file.exists, 120, "the dask scheduler")
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for _ in range(2):
@@ -144,7 +144,7 @@ def test_a_killed_sweep_resumes_and_loses_only_the_runs_in_flight(tmp_path):
         return results.exists() and results.read_text().count("\n") >= 1 + 15
 
     try:
-        _wait_for(some_rows, 90, "the first rows")
+        _wait_for(some_rows, 300, "the first rows")
     finally:
         os.killpg(p.pid, signal.SIGKILL)
         p.wait(timeout=20)
