@@ -60,7 +60,7 @@ def main() -> None:
     args = p.parse_args()
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     rows = []
-    cases = [("sim (free camera, 4 points, IBVS)", args.sim_spec, args.sim_runs, 10)]
+    cases = [("sim (free camera, 4 points, IBVS)", args.sim_spec, args.sim_runs, 10)] if args.sim_runs else []
     if args.teach_runs:
         cases.append(("rendered teach (default scene, IBVS dots)", args.teach_spec, args.teach_runs, 1))
     for name, spec, runs, batch in cases:

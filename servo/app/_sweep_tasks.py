@@ -31,6 +31,7 @@ import dataclasses
 import importlib.util
 import math
 import os
+import sys
 import time
 import tomllib
 import traceback
@@ -92,9 +93,25 @@ _SIM_STOP_RULE = {
 _cache: dict = {}  # per worker process: {"digest": ..., "state": ...}; one spec at a time
 
 
+def _worker_stdout_to_stderr() -> None:
+    """In a dask worker process, send file descriptor 1 to stderr: what the libraries print there
+    (PyOpenGL's dump at exit when a renderer outlives its thread) must not reach the client's
+    stdout, which is the sweep's JSON."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):  # not in a worker: leave this process alone
+        return
+    sys.stdout.flush()
+    os.dup2(sys.stderr.fileno(), 1)
+
+
 def _state(payload: dict):
     """The parsed base of the spec (loaded once per worker process and spec)."""
     if _cache.get("digest") != payload["digest"]:
+        if "digest" not in _cache:
+            _worker_stdout_to_stderr()
         _cache.clear()
         task = payload["task"]
         if task == "sim":

@@ -260,6 +260,7 @@ def test_teach_sweep_runs_rendered_teach_with_noise_and_focal_error(tmp_path):
     )
     r = _cli(spec, "--out", tmp_path / "o", "--workers", "1", "--json", timeout=600)
     assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["runs_done"] == 2  # stdout is the JSON alone (the workers print elsewhere)
     rows = _rows(tmp_path / "o")
     assert len(rows) == 2
     for x in rows:
