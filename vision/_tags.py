@@ -61,11 +61,6 @@ def tag_corner_ids(tag_ids) -> list[str]:
     return [f"tag{int(i)}:{k}" for i in tag_ids for k in range(4)]
 
 
-#: Step between OpenCV's adaptive-threshold window sizes (3 .. 23 px) for the detection that the
-#: edge refinement starts from: 20 gives windows 3 and 23 (OpenCV's default 10 adds 13).
-_THRESH_WIN_STEP = 20
-
-
 @lru_cache(maxsize=16)
 def _detector(family: str, refine: str, win: int) -> cv2.aruco.ArucoDetector:
     params = cv2.aruco.DetectorParameters()
@@ -78,10 +73,6 @@ def _detector(family: str, refine: str, win: int) -> cv2.aruco.ArucoDetector:
     params.cornerRefinementWinSize = win
     params.cornerRefinementMaxIterations = 50
     params.cornerRefinementMinAccuracy = 0.005
-    if refine == "none":  # the start of our edge refinement (and refine="none")
-        # two adaptive-threshold windows (3 and 23 px) instead of OpenCV's three (3, 13, 23):
-        # the same tags found on the rendered test sets (0.3-2.7 m), 27 % less detection time
-        params.adaptiveThreshWinSizeStep = _THRESH_WIN_STEP
     return cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(TAG_FAMILIES[family]), params)
 
 
@@ -113,7 +104,7 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
     if refine not in ("edges", "subpix", "contour", "apriltag", "none"):
         raise ValueError(f"refine: expected 'edges', 'subpix', 'contour', 'apriltag' or 'none', got {refine!r}")
     gray = as_gray(image)
-    corners, ids, _ = _detector(family, "none" if refine == "edges" else refine, int(win_px)).detectMarkers(gray)
+    corners, ids, _ = _detector(family, "subpix" if refine == "edges" else refine, int(win_px)).detectMarkers(gray)
     if ids is None or len(ids) == 0:
         return TagSet(np.zeros(0, int), np.zeros((0, 4, 2)))
     ids = np.asarray(ids).ravel().astype(int)
@@ -185,35 +176,30 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
 _PROFILE_STEP = 0.25
 
 
-def _refine_edges_iterated(gray: np.ndarray, quads: np.ndarray, cells: int) -> np.ndarray:
-    """Edge refinement of all quads of an image: up to two centring passes of
-    :func:`_refine_quads` (``_CENTRING_SAMPLES`` profiles per side, plain line fits; a quad
-    leaves once its corners move < 0.05 px), so that the profiles straddle the sides, then
-    one full pass (``_FINAL_SAMPLES`` profiles, outlier rejection). A quad whose corners ran
-    more than ``max(3, 0.8 cell)`` px from OpenCV's keeps OpenCV's."""
+def _refine_edges_iterated(gray: np.ndarray, quads: np.ndarray, cells: int, passes: int = 3) -> np.ndarray:
+    """:func:`_refine_quads` repeated (the profiles re-centred on the refined sides) until the
+    corners move < 0.05 px, at most ``passes`` times; a quad whose corners ran more than
+    ``max(3, 0.8 cell)`` px from OpenCV's keeps OpenCV's. All quads of an image are processed
+    together (the per-quad loop of the former implementation, same results)."""
     q0 = np.array(quads, float).reshape(-1, 4, 2)
     q = q0.copy()
     active = np.ones(len(q), bool)
-    for _ in range(2):
+    for _ in range(passes):
         if not active.any():
             break
         idx = np.flatnonzero(active)
-        q1 = _refine_quads(gray, q[idx], cells, _CENTRING_SAMPLES, robust=False)
+        q1 = _refine_quads(gray, q[idx], cells, _PROFILES_PER_SIDE)
         moved = np.hypot(*(q1 - q[idx]).transpose(2, 0, 1)).max(axis=1)
         q[idx] = q1
         active[idx[moved < 0.05]] = False
-    q = _refine_quads(gray, q, cells, _FINAL_SAMPLES)
     cell = np.linalg.norm(q0 - q0[:, _NEXT], axis=2).mean(axis=1) / cells
     ran = np.linalg.norm(q - q0, axis=2).max(axis=1) > np.maximum(3.0, 0.8 * cell)
     q[ran] = q0[ran]  # refinement ran away: keep OpenCV's corners
     return q
 
 
-#: Profiles per side in the centring passes (they only need the sides to 0.1-0.4 px) and in
-#: the final pass (more profiles average the noise of the crossings: 24 -> 40 lowered the
-#: rendered-truth corner error by 0.001-0.002 px).
-_CENTRING_SAMPLES = 16
-_FINAL_SAMPLES = 40
+#: Profiles per side (as the former per-side implementation: its results are reproduced).
+_PROFILES_PER_SIDE = 24
 
 
 def _refine_quads(
@@ -317,7 +303,8 @@ def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: flo
     k = np.clip(ns // 4, 1, 3)
     q = np.arange(M)[:, None]
     w3 = (np.arange(3)[None, :] < k[:, None]) / k[:, None]  # (M, 3) weights of the 3 end samples
-    tail = np.maximum(ns[:, None] - k[:, None] + np.arange(3)[None, :], 0)  # (M, 3) the last k samples
+    # (M, 3) the last k samples (entries past k carry weight 0: clipped to stay in the array)
+    tail = np.clip(ns[:, None] - k[:, None] + np.arange(3)[None, :], 0, (ns - 1)[:, None])
     lo = np.einsum("mjr,mj->mr", prof[q, :, np.arange(3)[None, :]], w3)
     hi = np.einsum("mjr,mj->mr", prof[q, :, tail], w3)
     mid = 0.5 * (lo + hi)

@@ -327,3 +327,17 @@ def test_homography_decomposition_picks_the_physical_solution():
     assert np.allclose(best.t_over_d * d, t, atol=1e-6)
     assert np.allclose(best.n_ref, n_ref, atol=1e-6)
     assert np.allclose(best.cTcd(d), V.make_T(R, t), atol=1e-6)
+
+
+def test_small_tag_refinement_keeps_short_profiles_in_bounds():
+    """Tags a few cells wide give edge profiles of 9-11 samples (R < 1.4 px): the light level
+    then averages 2 samples, which must stay inside the profile (it indexed past it)."""
+    from _synth import tag_image
+
+    from vservo.vision import refine_quad_edges
+
+    for side in (14.0, 16.0, 18.0, 22.0):
+        c = np.array([[200.0, 200.0], [200 + side, 201.0], [199 + side, 200 + side], [199.0, 199 + side]])
+        img = tag_image(c)
+        q = refine_quad_edges(img, c + 0.4, cells=8)
+        assert q.shape == (4, 2) and np.isfinite(q).all()
