@@ -23,12 +23,27 @@ if TYPE_CHECKING:
         Wall,
         builtin_scenes,
         line_rho_theta,
+        load_robot,
         load_scene,
         polygon_area_centroid,
+        robot_from_fields,
         scene_from_dict,
     )
     from ._spec import SceneError
-    from ._targets import TARGET_TYPES, Checker, Dots, Frame, Poster, Region, Tag, Tape, Target
+    from ._targets import (
+        TARGET_TYPES,
+        Checker,
+        Dots,
+        Frame,
+        Poster,
+        Region,
+        Tag,
+        Tape,
+        Target,
+        TargetSet,
+        load_targets,
+        project_targets,
+    )
 
 __getattr__, __dir__ = attach(__name__, __file__)
 
@@ -43,8 +58,10 @@ __all__ = [
     "Wall",
     "builtin_scenes",
     "line_rho_theta",
+    "load_robot",
     "load_scene",
     "polygon_area_centroid",
+    "robot_from_fields",
     "scene_from_dict",
     "SceneError",
     "TARGET_TYPES",
@@ -56,4 +73,7 @@ __all__ = [
     "Tag",
     "Tape",
     "Target",
+    "TargetSet",
+    "load_targets",
+    "project_targets",
 ]

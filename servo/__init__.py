@@ -73,6 +73,7 @@ if TYPE_CHECKING:
         SwitchingIBVSPBVS,
         continuous_start,
         pinv_checked,
+        posture_command,
         robot_pose_error,
         stability_margin,
     )
@@ -86,6 +87,7 @@ if TYPE_CHECKING:
         texture_homography,
         warp_texture,
     )
+    from ._pan import PAN_DEMO_TARGET, PanRunResult, simulate_pan_visibility
     from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
     from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
     from ._tasks import (
@@ -158,6 +160,7 @@ __all__ = [
     "stability_margin",
     "continuous_start",
     "robot_pose_error",
+    "posture_command",
     "FastPointIBVS",
     # tasks
     "RedundantLaw",
@@ -169,6 +172,9 @@ __all__ = [
     "joint_limit_task",
     "wheel_speed_task",
     "visibility_task",
+    "PAN_DEMO_TARGET",
+    "PanRunResult",
+    "simulate_pan_visibility",
     # robots
     "FreeCamera",
     "camera_jacobian",

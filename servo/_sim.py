@@ -554,7 +554,8 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
     intrinsics), build the features, run the law, saturate, integrate exactly. The run stops
     when the law's stop criterion holds (converged), a feature is lost (``reason="lost"``),
     the camera retreats too far (``"retreat"``), L̂ is singular (``"singular"``) or after
-    ``max_steps`` (``"max_steps"``).
+    ``max_steps`` (``"max_steps"``). With ``record=False`` the history keeps only
+    ``error_norm`` (the other histories, which cost a rotation log per step, stay empty).
     """
     sk = SIM_KINDS.get(cfg.features)
     if sk is not None and sk.loop is not None:
@@ -632,8 +633,8 @@ def simulate(cfg: SimConfig, record: bool = True) -> SimResult:
         except ValueError:  # a feature became degenerate (e.g. a line through the centre)
             reason, steps = "degenerate", k
             break
+        hist_e.append(err)  # always: a float a step (sweeps classify failures from it)
         if record:
-            hist_e.append(err)
             hist_p.append(wTc[:3, 3].copy())
             hist_m.append(margin)
             cdTc_k = inv_goal @ wTc

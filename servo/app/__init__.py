@@ -15,6 +15,10 @@ Public API::
 
     # one step of the pipeline on your own frames (the frame reader is vservo.vision.open_source)
     from vservo.servo.app import ServoConfig, StepState, build_reference, servo_step
+
+    # Monte Carlo sweeps (docs/atlas.md): a spec, then all its runs on dask, or some in this process
+    from vservo.servo.app import load_sweep_spec, run_sweep, run_sweep_batch
+    rows = run_sweep_batch(load_sweep_spec("data/sweeps/atlas-camera-pbvs.toml"), [0, 1, 2])
 """
 
 from __future__ import annotations
@@ -43,8 +47,18 @@ _EXPORTS = {
     "TeachResult": "_results",
     "TeachOptions": "_teach",
     "reference_from_scene": "_teach",
+    "reference_from_targets": "_teach",
     "run_teach": "_teach",
     "servo_config_for": "_teach",
+    "Goal": "_goal",
+    "GoalResult": "_goal",
+    "load_goal": "_goal",
+    "make_goal": "_goal",
+    "LiveOptions": "_live",
+    "LiveResult": "_live",
+    "LiveWorld": "_live",
+    "run_live": "_live",
+    "RunBag": "_bag",
     "ACCEPT": "_scenarios",
     "MATRIX": "_scenarios",
     "STARTS": "_scenarios",
@@ -53,9 +67,20 @@ _EXPORTS = {
     "RecordedWorld": "_world",
     "SimWorld": "_world",
     "World": "_world",
+    "SweepResult": "_sweep",
+    "read_results": "_sweep",
+    "run_sweep": "_sweep",
+    "run_sweep_batch": "_sweep",
+    "wilson": "_sweep_report",
+    "Param": "_sweep_spec",
+    "SweepSpec": "_sweep_spec",
+    "load_sweep_spec": "_sweep_spec",
 }
 
 if TYPE_CHECKING:
+    from ._bag import RunBag
+    from ._goal import Goal, GoalResult, load_goal, make_goal
+    from ._live import LiveOptions, LiveResult, LiveWorld, run_live
     from ._loop import HANDOFF_CRITERION, approach_phase, handoff, servo_phase
     from ._pipeline import (
         STOP_RULES,
@@ -71,7 +96,10 @@ if TYPE_CHECKING:
     from ._results import ReplayResult, TeachResult
     from ._runfolder import read_log
     from ._scenarios import ACCEPT, MATRIX, STARTS, XFAIL
-    from ._teach import TeachOptions, reference_from_scene, run_teach, servo_config_for
+    from ._sweep import SweepResult, read_results, run_sweep, run_sweep_batch
+    from ._sweep_report import wilson
+    from ._sweep_spec import Param, SweepSpec, load_sweep_spec
+    from ._teach import TeachOptions, reference_from_scene, reference_from_targets, run_teach, servo_config_for
     from ._world import RecordedWorld, SimWorld, World
 
 
@@ -93,10 +121,16 @@ __all__ = [
     "HANDOFF_CRITERION",
     "STOP_RULES",
     "FeatureModel",
+    "Goal",
+    "GoalResult",
+    "LiveOptions",
+    "LiveResult",
+    "LiveWorld",
     "RecordedWorld",
     "Reference",
     "ReplayOptions",
     "ReplayResult",
+    "RunBag",
     "ServoConfig",
     "SimWorld",
     "StepResult",
@@ -107,10 +141,23 @@ __all__ = [
     "approach_phase",
     "build_reference",
     "handoff",
+    "load_goal",
+    "make_goal",
     "reference_from_scene",
+    "reference_from_targets",
+    "run_live",
     "run_replay",
     "run_teach",
     "servo_config_for",
     "servo_phase",
     "servo_step",
+    # sweeps (issue 13)
+    "Param",
+    "SweepSpec",
+    "SweepResult",
+    "load_sweep_spec",
+    "run_sweep",
+    "run_sweep_batch",
+    "read_results",
+    "wilson",
 ]

@@ -142,6 +142,7 @@ class ReplayOptions:
     plots: bool = True
     progress: bool = True
     max_frames: int | None = None
+    bag: bool = False  # the replay as an MCAP ROS 2 bag, run.mcap (:mod:`._bag`)
 
 
 @dataclass
@@ -336,6 +337,11 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
     run = RunFolder(opt.out)
     logf = CsvLog(run.file("log.csv", "log"), LOG_COLUMNS)
     video = VideoOut(run.file("video.mp4", "video"), src.fps or 1.0 / cfg.dt) if opt.video else None
+    bag = None
+    if opt.bag:
+        from ._bag import RunBag
+
+        bag = RunBag(run.file("run.mcap", "bag"), camera)
     counts = {"ok": 0, "partial": 0, "lost": 0, "unreadable": 0, "stopped": 0}
     head: dict[str, Any] = {
         "seed": int(s.doc.get("run", {}).get("seed", 0)) if s.doc else 0,
@@ -369,6 +375,10 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
             counts["stopped"] += 1  # logged "lost" (the contract's statuses), counted apart
         status = "lost" if status in ("lost", "stop") else status
         logf.write(_row(fr, status, res, detail, K))
+        if bag is not None and fr.image is not None and res is not None:
+            bag.frame(fr.t, fr.image, "servo")
+            bag.command(fr.t, res.v, res.omega)
+            bag.state(fr.t, "servo", status)
         if video is not None:
             video.write(_annotated(fr, status, res, detail, reference, cfg, camera))
         counts[status] += 1
@@ -400,6 +410,8 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
         logf.close()
         if video is not None:
             video.close()
+        if bag is not None:
+            bag.close()
         src.close()
         if video is None:
             run.outputs.pop("video", None)
