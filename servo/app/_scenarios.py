@@ -62,15 +62,15 @@ ACCEPT = {
         "heading_deg": 0.5,
         "feature_px": {"feature_threshold": 0.79, "settled": 0.9},
     },
-    # the disk's ellipse: as regions; the position is the lateral offset the approach leaves
-    # (start 1: 7.7 mm since the tag detector's subpixel refinement came back; 1.0-3.1 mm before)
-    "ibvs-ellipse": {"position_m": 0.01, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
-    # frame corners from edge intersections: starts settle at 0.32-0.80 px (the 2-DOF local
-    # minimum); start 1 ends 7.8 mm off (the approach's lateral offset), the others 0.4-2.4 mm
+    # the disk's ellipse: as regions (measured from starts 0 and 2: 1.0-2.4 mm, 0.03-0.19 deg,
+    # 0.23-0.24 px at the stop; start 1: XFAIL below)
+    "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
+    # frame corners from edge intersections: starts settle at 0.32 px (the 2-DOF local minimum)
+    # (measured from starts 0 and 2: 0.42-2.4 mm, 0.03-0.16 deg, 0.17-0.32 px; start 1: XFAIL)
     "ibvs-segments": {
-        "position_m": 0.01,
+        "position_m": 0.005,
         "heading_deg": 0.5,
-        "feature_px": {"feature_threshold": 0.27, "settled": 0.9},
+        "feature_px": {"feature_threshold": 0.27, "settled": 0.8},
     },
     # photometric: the lateral offset the poster localization leaves at the handoff stays
     # (measured 2.6-5.3 mm, 0.08-0.28 deg, 0.20-0.29 px of ECC misalignment at the stop)
@@ -85,4 +85,10 @@ ACCEPT = {
 XFAIL: dict[tuple[str, int], str] = {
     ("hybrid-keypoints", 0): "2½D on ORB keypoints from (0.4, 0.5, -10°): times out at ~1.15 px "
     "(the homography from noisy keypoints keeps the rotation estimate from settling)",
+    ("ibvs-ellipse", 1): "from (0.3, -0.7, 20°) the approach hands off 7.7 mm and 0.6° off since the tag "
+    "detector's subpixel refinement came back (main cac907b; 3.1 mm, 0.25° before): the 2-DOF servo "
+    "cannot remove a lateral offset",
+    ("ibvs-segments", 1): "from (0.3, -0.7, 20°) the approach hands off 7.8 mm and 0.5° off since the tag "
+    "detector's subpixel refinement came back (main cac907b; 2.1 mm, 0.14° before): the 2-DOF servo "
+    "cannot remove a lateral offset",
 }
