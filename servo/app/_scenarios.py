@@ -62,8 +62,7 @@ ACCEPT = {
         "heading_deg": 0.5,
         "feature_px": {"feature_threshold": 0.79, "settled": 0.9},
     },
-    # the disk's ellipse: as regions (measured from starts 0 and 2: 1.0-2.4 mm, 0.03-0.19 deg,
-    # 0.23-0.24 px at the stop; start 1: XFAIL below)
+    # the disk's ellipse: as regions (measured 1.3-3.4 mm, 0.07-0.28 deg, 0.22-0.24 px at the stop)
     "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
     # frame corners from edge intersections: starts settle at 0.32 px (the 2-DOF local minimum)
     # (measured from starts 0 and 2: 0.42-2.4 mm, 0.03-0.16 deg, 0.17-0.32 px; start 1: XFAIL)
@@ -85,10 +84,7 @@ ACCEPT = {
 XFAIL: dict[tuple[str, int], str] = {
     ("hybrid-keypoints", 0): "2½D on ORB keypoints from (0.4, 0.5, -10°): times out at ~1.15 px "
     "(the homography from noisy keypoints keeps the rotation estimate from settling)",
-    ("ibvs-ellipse", 1): "from (0.3, -0.7, 20°) the approach hands off 7.7 mm and 0.6° off since the tag "
-    "detector's subpixel refinement came back (main cac907b; 3.1 mm, 0.25° before): the 2-DOF servo "
-    "cannot remove a lateral offset",
-    ("ibvs-segments", 1): "from (0.3, -0.7, 20°) the approach hands off 7.8 mm and 0.5° off since the tag "
-    "detector's subpixel refinement came back (main cac907b; 2.1 mm, 0.14° before): the 2-DOF servo "
-    "cannot remove a lateral offset",
+    ("ibvs-segments", 1): "from (0.3, -0.7, 20°) the run ends 7.8 mm / 0.52° off, settled at 0.80 px "
+    "(measured on main 5a1ff15; 2.1 mm, 0.14° before the tag detector's subpixel refinement came back "
+    "in cac907b): the approach's handoff offset, which the 2-DOF servo cannot remove",
 }
