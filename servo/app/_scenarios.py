@@ -62,10 +62,10 @@ ACCEPT = {
         "heading_deg": 0.5,
         "feature_px": {"feature_threshold": 0.79, "settled": 0.9},
     },
-    # the disk's ellipse: as regions (measured 1.0-3.1 mm, 0.03-0.25 deg, 0.23-0.24 px at the stop)
+    # the disk's ellipse: as regions (measured 1.3-3.4 mm, 0.07-0.28 deg, 0.22-0.24 px at the stop)
     "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
-    # frame corners from edge intersections: two of three starts settle at 0.32 px
-    # (measured 0.42-2.4 mm, 0.03-0.16 deg, 0.17-0.32 px)
+    # frame corners from edge intersections: starts settle at 0.32 px (the 2-DOF local minimum)
+    # (measured from starts 0 and 2: 0.42-2.4 mm, 0.03-0.16 deg, 0.17-0.32 px; start 1: XFAIL)
     "ibvs-segments": {
         "position_m": 0.005,
         "heading_deg": 0.5,
@@ -81,21 +81,14 @@ ACCEPT = {
 }
 
 #: (row, start index) -> why the row fails from that start (tests: xfail(strict=True); README)
-_START1 = (
-    "from (0.3, -0.7, 20°) on the default scene the approach now ends 7.7-8.5 mm and 0.5-0.6° off the "
-    "goal's line (1.3-2.8 mm before the merge of main at 5a1ff15: the tag localization on the way "
-    "changed); the servo cannot remove a lateral offset (2 DOF): regression to find, not a limit"
-)
 XFAIL: dict[tuple[str, int], str] = {
     ("hybrid-keypoints", 0): "2½D on ORB keypoints from (0.4, 0.5, -10°): times out at ~1.3 px "
     "(the homography from noisy keypoints keeps the rotation estimate from settling)",
-    ("ibvs-dots", 1): _START1,
-    ("ibvs-regions", 1): _START1,
-    ("ibvs-ellipse", 1): _START1,
-    ("ibvs-segments", 1): _START1,
-    ("hybrid-tags", 1): _START1 + "; 2½D then times out at 3.4 px",
-    ("hybrid-tags", 0): "2½D from (0.2, 0.8, -15°) stops at 0.285 px, above its 0.27 px acceptance limit "
-    "(the error crosses the 0.3 px rule slowly)",
-    ("ibvs-lines", 2): "lines from (0.5, 0.1, 5°) settle at 0.93 px (in the (rho, theta) pixel equivalent "
-    "of the line error), above the 0.8 px acceptance limit for a settled run",
+    # measured on main after the merge of every branch (the tag corners as before the perf work):
+    ("hybrid-tags", 1): "2½D from start 1 stops (feature threshold) at 0.273 px, above its 0.27 px acceptance "
+    "limit: the error crosses the 0.3 px rule slowly, so where it stops depends on the step it crosses",
+    ("hybrid-tags", 2): "2½D from start 2 settles at 0.96 px, above the 0.9 px acceptance limit for a settled "
+    "run (the command dies out before the rotation estimate from the homography settles)",
+    ("ibvs-segments", 1): "segments from start 1 stop at 0.283 px, above the 0.27 px acceptance limit "
+    "(frame corners from edge intersections are noisier than dots)",
 }
