@@ -33,6 +33,7 @@ if TYPE_CHECKING:
         VideoSource,
         camera_from_camera_info,
         decode_image_message,
+        image_truncation,
         open_source,
         read_image,
     )
@@ -122,6 +123,7 @@ __all__ = [
     "VideoSource",
     "camera_from_camera_info",
     "decode_image_message",
+    "image_truncation",
     "open_source",
     "read_image",
     "AMBIGUITY_RATIO",

@@ -242,6 +242,8 @@ def approach_phase(
             v_end=0.0,
         )
         traj = profile.trajectory(dt)
+        if hasattr(world, "check_route"):  # a simulated world: the walls and the map are known
+            world.check_route(np.column_stack([traj.x, traj.y]))
         # the handoff may happen once the reference has passed the pre-goal (standoff from the goal)
         d_goal = np.hypot(traj.x - goal[0], traj.y - goal[1])
         past = np.flatnonzero(d_goal <= standoff + 1e-9)

@@ -17,7 +17,6 @@ The run (:func:`run_teach`) is THE run loop of :mod:`._loop` against the rendere
 
 from __future__ import annotations
 
-import contextlib
 import math
 import signal
 import sys
@@ -47,6 +46,8 @@ from ._loop import Localizer, approach_phase, planar_pose, servo_phase
 from ._pipeline import ServoConfig, build_reference
 from ._results import TeachResult
 from ._runfolder import CsvLog, RunFolder, VideoOut
+from ._safety import Collision, check_goal
+from ._signals import Interrupts
 from ._world import SimWorld
 
 __all__ = [
@@ -276,10 +277,6 @@ def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overri
     return ServoConfig.defaults_for(scheme, features, dt=dt, robot=scene.robot, **(overrides or {}))
 
 
-class _Interrupted(Exception):
-    pass
-
-
 class _Outputs:
     """The run folder's writers, or nothing at all (no ``out``)."""
 
@@ -411,6 +408,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
     step_no = [0]
 
     def record_approach(frame, v, w, q_e, res, scale, ref_xy, localized):
+        guard.check()  # a signal whose exception was lost (a destructor, a C callback) ends the run here
         _log_row(outs.log, step_no[0], frame.t, "approach", world.q, q_e, v, w, res, scale, *ref_xy, localized)
         outs.to_bag(frame, "approach", res.status if res is not None else "", v, w, world.q)
         if outs.video is not None:
@@ -423,6 +421,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
     servo_q_est = q_est  # replaced by the approach's estimate
 
     def record_servo(frame, status, res, detail):
+        guard.check()
         j = step_no[0] - servo_start[0]
         bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
         if outs.frames_dir is not None:
@@ -474,82 +473,94 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
     planned = None
     approach = None
     last = None
-    old_handler = signal.getsignal(signal.SIGINT)
-
-    def on_sigint(signum, frame):
-        raise _Interrupted()
-
-    with contextlib.suppress(ValueError):  # not the main thread
-        signal.signal(signal.SIGINT, on_sigint)
-    try:
-        approach, q_est = approach_phase(
-            world, scene.robot, localizer, reference, cfg, q_est, goal, pregoal, opt.standoff,
-            opt.max_handoff_wait, record_approach,
-        )  # fmt: skip
-        planned = approach.planned
-        phases.append(approach.to_dict())
-        handoff_info = approach.handoff.to_dict() if approach.handoff is not None else None
-        if handoff_info is not None:
-            handoff_info.update(step=step_no[0], t=world.clock())
-        if approach.stop_rule:
-            stop_rule, reason = approach.stop_rule, approach.reason
-        else:
-            servo_start[0] = step_no[0]
-            servo_q_est = q_est
-            servo = servo_phase(
-                world, reference, cfg, record_servo, first=approach.frame, max_steps=opt.max_servo_steps, q_est=q_est
-            )
-            last = servo.last
-            phases.append(servo.to_dict())
-            stop_rule, reason = servo.stop_rule, servo.reason
-    except _Interrupted:
-        interrupted, stop_rule, reason = True, "interrupted", "interrupted (SIGINT)"
-        if approach is None:
-            phases.append({"name": "approach", "steps": step_no[0], "time_s": world.clock()})
-        elif len(phases) < 2 and not approach.stop_rule:
-            n = step_no[0] - servo_start[0]
-            phases.append({"name": "servo", "steps": n, "time_s": n * opt.dt})
-    finally:
-        with contextlib.suppress(ValueError):
-            signal.signal(signal.SIGINT, old_handler)
-        bar.close()
-        outs.close()
-    q_true = world.truth()
-    if run is not None and planned is not None:
-        np.savetxt(run.file("planned_path.csv", "planned_path"), planned, delimiter=",", header="x,y", comments="")
-    plot_error = None
-    if run is not None and opt.plots:
+    final_command = None
+    with Interrupts() as guard:  # SIGINT and SIGTERM; shares the CLI's guard when there is one
         try:
-            from ._plots import teach_plots
+            # the goal the reference gives, and the pre-goal, must be places the robot can stand
+            check_goal(scene, goal, "goal estimated from the reference")
+            check_goal(scene, pregoal, f"pre-goal ({opt.standoff:g} m behind the goal)")
+            approach, q_est = approach_phase(
+                world, scene.robot, localizer, reference, cfg, q_est, goal, pregoal, opt.standoff,
+                opt.max_handoff_wait, record_approach,
+            )  # fmt: skip
+            planned = approach.planned
+            phases.append(approach.to_dict())
+            handoff_info = approach.handoff.to_dict() if approach.handoff is not None else None
+            if handoff_info is not None:
+                handoff_info.update(step=step_no[0], t=world.clock())
+            if approach.stop_rule:
+                stop_rule, reason = approach.stop_rule, approach.reason
+            else:
+                servo_start[0] = step_no[0]
+                servo_q_est = q_est
+                servo = servo_phase(
+                    world, reference, cfg, record_servo, first=approach.frame, max_steps=opt.max_servo_steps,
+                    q_est=q_est,
+                )  # fmt: skip
+                last = servo.last
+                phases.append(servo.to_dict())
+                stop_rule, reason = servo.stop_rule, servo.reason
+        except (KeyboardInterrupt, Collision) as exc:
+            if isinstance(exc, Collision):  # the robot stands where it was: the motion was refused
+                stop_rule, reason = "collision", f"collision: {exc}"
+            else:
+                signum = guard.signum if guard.signum is not None else int(getattr(exc, "signum", signal.SIGINT))
+                name = signal.Signals(signum).name
+                interrupted, stop_rule, reason = True, "interrupted", f"interrupted ({name})"
+            if approach is None:
+                phases.append({"name": "approach", "steps": step_no[0], "time_s": world.clock()})
+            elif len(phases) < 2 and not approach.stop_rule:
+                n = step_no[0] - servo_start[0]
+                phases.append({"name": "servo", "steps": n, "time_s": n * opt.dt})
+            final_command = (0.0, 0.0)
+        with guard.deferred():  # the cleanup runs to its end: a signal now only sets the flag
+            if final_command is not None:  # the last command, stop, logged as its own row
+                q_e = servo_q_est if servo_start[0] else q_est
+                _log_row(
+                    outs.log, step_no[0], world.clock(), "stop", world.q, q_e, 0.0, 0.0, None, 1.0, math.nan,
+                    math.nan, False,
+                )  # fmt: skip
+                world.send(0.0, 0.0)
+            bar.close()
+            outs.close()
+            q_true = world.truth()
+            if run is not None and planned is not None:
+                np.savetxt(
+                    run.file("planned_path.csv", "planned_path"), planned, delimiter=",", header="x,y", comments=""
+                )
+            steps = outs.log.rows
+            result = TeachResult(
+                converged=stop_rule in CONVERGED_RULES,
+                stop_rule=stop_rule,
+                steps=steps,
+                time_s=steps * opt.dt,
+                final_feature_error_px=float(last.feature_error_px) if last is not None else math.nan,
+                final_position_error_m=float(math.hypot(q_true[0] - gt[0], q_true[1] - gt[1])),
+                final_heading_error_deg=float(abs(math.degrees(wrap_angle(q_true[2] - gt[2])))),
+                phases=tuple(phases),
+                reason=reason,
+                interrupted=interrupted,
+                final_pose=tuple(float(x) for x in q_true),
+                final_margin=float(last.margin) if last is not None else math.nan,
+                handoff=handoff_info,
+                planned_time_s=approach.planned_time_s if approach is not None else math.nan,
+                path_length_m=approach.path_length_m if approach is not None else math.nan,
+                wall_time_s=time.perf_counter() - t_start,
+                final_command=final_command or (),
+                **head,
+            )
+            if run is None:
+                return result
+            run.write_summary(result.to_dict())  # the result first: plots may fail or be cut
+            if opt.plots:
+                try:
+                    from ._plots import teach_plots
 
-            run.outputs.update(teach_plots(run.path, reference, planned, scene))
-        except Exception as exc:  # plots must not hide the run's result
-            plot_error = f"{type(exc).__name__}: {exc}"
-    steps = outs.log.rows
-    result = TeachResult(
-        converged=stop_rule in CONVERGED_RULES,
-        stop_rule=stop_rule,
-        steps=steps,
-        time_s=steps * opt.dt,
-        final_feature_error_px=float(last.feature_error_px) if last is not None else math.nan,
-        final_position_error_m=float(math.hypot(q_true[0] - gt[0], q_true[1] - gt[1])),
-        final_heading_error_deg=float(abs(math.degrees(wrap_angle(q_true[2] - gt[2])))),
-        phases=tuple(phases),
-        reason=reason,
-        interrupted=interrupted,
-        final_pose=tuple(float(x) for x in q_true),
-        final_margin=float(last.margin) if last is not None else math.nan,
-        handoff=handoff_info,
-        planned_time_s=approach.planned_time_s if approach is not None else math.nan,
-        path_length_m=approach.path_length_m if approach is not None else math.nan,
-        wall_time_s=time.perf_counter() - t_start,
-        plot_error=plot_error,
-        **head,
-    )
-    if run is not None:
-        d = run.write_summary(result.to_dict())
-        result = replace(result, outputs=d["outputs"])
-    return result
+                    run.outputs.update(teach_plots(run.path, reference, planned, scene))
+                except Exception as exc:  # plots must not hide the run's result
+                    result = replace(result, plot_error=f"{type(exc).__name__}: {exc}")
+            d = run.write_summary(result.to_dict())
+            return replace(result, outputs=d["outputs"])
 
 
 #: the stop rules that count as converged

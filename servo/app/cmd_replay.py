@@ -5,7 +5,18 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._cliutil import EXIT_OK, UserError, add_json_flag, emit_json
+from ._cliutil import (
+    EXIT_OK,
+    add_force_flag,
+    add_json_flag,
+    check_input_file,
+    check_output_dir,
+    emit_json,
+    integer,
+    load_camera_arg,
+    number,
+    read_image_arg,
+)
 
 HELP = "replay recorded frames (video, image folder, ROS bag) through the servo step: features, error, command"
 
@@ -29,7 +40,13 @@ def add_arguments(p) -> None:
         metavar="TOML",
         help="a teach run's config.toml (robot, mount, scheme, features, gains, feature model)",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (log.csv, summary.json, video.mp4, plot)")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder (log.csv, summary.json, video.mp4, plot); new or empty, unless --force",
+    )
+    add_force_flag(p)
     p.add_argument("--topic", help="image topic of the bag (default: the raw image topic with the most messages)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video.mp4")
     p.add_argument("--no-plots", action="store_true", help="do not draw replay.png")
@@ -42,16 +59,29 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--scheme", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default: the config's, else ibvs)"
     )
-    p.add_argument("--depth", type=float, metavar="Z", help="constant feature depth [m] without --config (default 1.0)")
-    p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    p.add_argument(
+        "--depth",
+        type=number(0.0, lo_open=True, what="a depth [m]"),
+        metavar="Z",
+        help="constant feature depth [m] without --config (default 1.0)",
+    )
+    p.add_argument("--max-frames", type=integer(1), metavar="N", help="stop after N frames")
     add_json_flag(p)
 
 
 def run(args) -> int:
     from ._replay import ReplayOptions, run_replay
+    from ._runfolder import REPLAY_OUTPUTS, finish_failed, prepare_run_folder
 
-    if args.max_frames is not None and args.max_frames < 1:
-        raise UserError(f"--max-frames: expected >= 1, got {args.max_frames}")
+    # the user's files, checked before anything is written; the run checks what they contain
+    read_image_arg(args.reference, "--reference")
+    if args.camera:
+        load_camera_arg(args.camera, "--camera")
+    if args.config:
+        check_input_file(args.config, "--config", text=True, what="TOML file")
+    inputs = {"INPUT": args.input, "--reference": args.reference, "--camera": args.camera, "--config": args.config}
+    check_output_dir(args.out, "--out", inputs)
+    prepare_run_folder(args.out, args.force, REPLAY_OUTPUTS)
     opt = ReplayOptions(
         input=Path(args.input),
         reference=Path(args.reference),
@@ -68,7 +98,11 @@ def run(args) -> int:
         max_frames=args.max_frames,
         bag=args.bag,
     )
-    summary = run_replay(opt).to_dict()
+    try:
+        summary = run_replay(opt).to_dict()
+    except BaseException as exc:
+        finish_failed(args.out, exc)
+        raise
     if args.json:
         emit_json(summary)
     else:
