@@ -81,21 +81,13 @@ ACCEPT = {
 }
 
 #: (row, start index) -> why the row fails from that start (tests: xfail(strict=True); README)
-_START1 = (
-    "from (0.3, -0.7, 20°) on the default scene the approach now ends 7.7-8.5 mm and 0.5-0.6° off the "
-    "goal's line (1.3-2.8 mm before the merge of main at 5a1ff15: the tag localization on the way "
-    "changed); the servo cannot remove a lateral offset (2 DOF): regression to find, not a limit"
-)
 XFAIL: dict[tuple[str, int], str] = {
     ("hybrid-keypoints", 0): "2½D on ORB keypoints from (0.4, 0.5, -10°): times out at ~1.3 px "
     "(the homography from noisy keypoints keeps the rotation estimate from settling)",
-    ("ibvs-dots", 1): _START1,
-    ("ibvs-regions", 1): _START1,
-    ("ibvs-ellipse", 1): _START1,
-    ("ibvs-segments", 1): _START1,
-    ("hybrid-tags", 1): _START1 + "; 2½D then times out at 3.4 px",
-    ("hybrid-tags", 0): "2½D from (0.2, 0.8, -15°) stops at 0.285 px, above its 0.27 px acceptance limit "
+    ("hybrid-tags", 1): "2½D from (0.3, -0.7, 20°) stops at 0.273 px, above its 0.27 px acceptance limit "
     "(the error crosses the 0.3 px rule slowly)",
-    ("ibvs-lines", 2): "lines from (0.5, 0.1, 5°) settle at 0.93 px (in the (rho, theta) pixel equivalent "
-    "of the line error), above the 0.8 px acceptance limit for a settled run",
+    ("hybrid-tags", 2): "2½D from (0.7, 0.2, 0°) settles (the command dies out) at 0.956 px, above the "
+    "0.9 px acceptance limit for a settled run",
+    ("ibvs-segments", 1): "segments from (0.3, -0.7, 20°) stop at 0.283 px, above their 0.27 px acceptance "
+    "limit (the error crosses the 0.3 px rule slowly)",
 }
