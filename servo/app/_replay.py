@@ -24,6 +24,7 @@ message time (``header.stamp``, or the record time when the stamp is zero), from
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 import tomllib
@@ -43,6 +44,7 @@ from ._loop import servo_phase
 from ._pipeline import FeatureModel, Reference, ServoConfig, StepResult, build_reference
 from ._results import ReplayResult
 from ._runfolder import CsvLog, RunFolder, VideoOut, read_log
+from ._signals import Interrupts
 from ._world import RecordedWorld
 
 __all__ = ["LOG_COLUMNS", "STEP_ERRORS", "ReplayOptions", "default_config", "load_replay_config", "run_replay"]
@@ -371,6 +373,7 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
         yield from s.frames
 
     def record(fr: Frame, status: str, res: StepResult | None, detail: str) -> None:
+        guard.check()  # a signal whose exception was lost (a destructor, a C callback) ends the replay here
         if status == "stop" or (res is not None and res.status == "stop"):
             counts["stopped"] += 1  # logged "lost" (the contract's statuses), counted apart
         status = "lost" if status in ("lost", "stop") else status
@@ -395,57 +398,62 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
     world = RecordedWorld(frames(), camera, cfg.dt)
     interrupted, error = False, None
     t_loop = time.perf_counter()
-    try:
-        servo_phase(
-            world, reference, cfg, record, max_steps=opt.max_frames, until_stop_rule=False, tolerate_errors=STEP_ERRORS
-        )
-    except KeyboardInterrupt:
-        interrupted = True
-    except BaseException as exc:  # recorded, then re-raised: the log keeps the rows written so far
-        error = f"{type(exc).__name__}: {_one_line(exc)}"
-        raise
-    finally:
-        wall = time.perf_counter() - t_loop
-        bar.close()
-        logf.close()
-        if video is not None:
-            video.close()
-        if bag is not None:
-            bag.close()
-        src.close()
-        if video is None:
-            run.outputs.pop("video", None)
-        n = logf.rows
-        plot_error = None
-        if opt.plots and n:
-            try:
-                from ._plots import replay_plots
+    with Interrupts() as guard:  # SIGINT and SIGTERM; shares the CLI's guard when there is one
+        try:
+            servo_phase(
+                world, reference, cfg, record, max_steps=opt.max_frames, until_stop_rule=False,
+                tolerate_errors=STEP_ERRORS,
+            )  # fmt: skip
+        except KeyboardInterrupt:
+            interrupted = True
+            world.send(0.0, 0.0)  # the last command: stop
+        except BaseException as exc:  # recorded, then re-raised: the log keeps the rows written so far
+            error = f"{type(exc).__name__}: {_one_line(exc)}"
+            raise
+        finally:
+            with guard.deferred():  # the cleanup runs to its end: a signal now only sets the flag
+                wall = time.perf_counter() - t_loop
+                bar.close()
+                logf.close()
+                if video is not None:
+                    video.close()
+                if bag is not None:
+                    bag.close()
+                src.close()
+                if video is None:
+                    run.outputs.pop("video", None)
+                n = logf.rows
+                last = state["last"]
+                result = ReplayResult(
+                    frames=n,
+                    frames_ok=counts["ok"],
+                    frames_partial=counts["partial"],
+                    frames_lost=counts["lost"] - counts["stopped"],
+                    frames_stopped=counts["stopped"],
+                    frames_unreadable=counts["unreadable"],
+                    fps=n / wall if wall > 0 and n else math.nan,
+                    stop_rule="interrupted" if interrupted else state["rule"],
+                    first_converged_frame=state["converged_at"],
+                    interrupted=interrupted,
+                    input=src.describe(),
+                    loop_time_s=wall,
+                    wall_time_s=time.perf_counter() - t_start,
+                    lost_frames=tuple(first_lost),
+                    unreadable_frames=tuple(first_unreadable),
+                    final_feature_error_px=float(last.feature_error_px) if last is not None else math.nan,
+                    final_margin=float(last.margin) if last is not None else math.nan,
+                    error=error,
+                    final_command=tuple(world.commands[-1][1:]) if world.commands else (),
+                    reason=f"interrupted ({signal.Signals(guard.signum or signal.SIGINT).name})" if interrupted else "",
+                    **head,
+                )
+                d = run.write_summary(result.to_dict())  # the result first: plots may fail or be cut
+                if opt.plots and n:
+                    try:
+                        from ._plots import replay_plots
 
-                run.outputs.update(replay_plots(run.path))
-            except Exception as exc:  # plots must not hide the replay's result
-                plot_error = f"{type(exc).__name__}: {exc}"
-        last = state["last"]
-        result = ReplayResult(
-            frames=n,
-            frames_ok=counts["ok"],
-            frames_partial=counts["partial"],
-            frames_lost=counts["lost"] - counts["stopped"],
-            frames_stopped=counts["stopped"],
-            frames_unreadable=counts["unreadable"],
-            fps=n / wall if wall > 0 and n else math.nan,
-            stop_rule="interrupted" if interrupted else state["rule"],
-            first_converged_frame=state["converged_at"],
-            interrupted=interrupted,
-            input=src.describe(),
-            loop_time_s=wall,
-            wall_time_s=time.perf_counter() - t_start,
-            lost_frames=tuple(first_lost),
-            unreadable_frames=tuple(first_unreadable),
-            final_feature_error_px=float(last.feature_error_px) if last is not None else math.nan,
-            final_margin=float(last.margin) if last is not None else math.nan,
-            error=error,
-            plot_error=plot_error,
-            **head,
-        )
-        d = run.write_summary(result.to_dict())
+                        run.outputs.update(replay_plots(run.path))
+                    except Exception as exc:  # plots must not hide the replay's result
+                        result = replace(result, plot_error=f"{type(exc).__name__}: {exc}")
+                    d = run.write_summary(result.to_dict())
     return replace(result, outputs=d["outputs"])

@@ -55,6 +55,8 @@ class TeachResult:
     path_length_m: float = math.nan
     wall_time_s: float = math.nan
     plot_error: str | None = None
+    #: the last command sent to the robot (v, omega); (0, 0) after an interrupt or a collision
+    final_command: tuple = ()
 
     def to_dict(self) -> dict:
         """The JSON object (summary.json, ``vservo teach --json``)."""
@@ -102,6 +104,10 @@ class ReplayResult:
     final_margin: float = math.nan
     error: str | None = None
     plot_error: str | None = None
+    #: the last command given to the world (v, omega); (0, 0) after an interrupt
+    final_command: tuple = ()
+    #: what ended the replay, in words ("interrupted (SIGTERM)"; "" at the end of the input)
+    reason: str = ""
 
     def to_dict(self) -> dict:
         """The JSON object (summary.json, ``vservo replay --json``)."""

@@ -23,6 +23,8 @@ import numpy as np
 from vservo.control import unicycle_step
 from vservo.vision import Camera, Frame, wrap_angle
 
+from ._safety import check_motion, check_route
+
 __all__ = ["RecordedWorld", "SimWorld", "World"]
 
 
@@ -102,6 +104,7 @@ class SimWorld:
         return Frame(self.k, f"{self.t:.6f}", self.t, out.rgb)
 
     def send(self, v: float, omega: float) -> None:
+        check_motion(self.scene, self.q, v, omega, self.dt)  # walls and map: Collision before moving
         self.q = _unicycle(self.q, v, omega, self.dt)
         nv = 1 + self.noise * self.rng.standard_normal(2)
         self._odo = (v * nv[0], omega * nv[1])
@@ -110,6 +113,10 @@ class SimWorld:
 
     def clock(self) -> float:
         return self.t
+
+    def check_route(self, points_xy) -> None:
+        """A planned path, checked against the walls and the map before it is driven (Collision)."""
+        check_route(self.scene, points_xy, "planned approach path")
 
     def odometry(self) -> tuple[float, float] | None:
         return self._odo

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 
-from ._cliutil import UserError, add_json_flag, emit_json
+from ._cliutil import UserError, add_json_flag, check_output_file, emit_json, load_camera_arg, read_image_arg
 
 HELP = "extract image features (dots, tags, lines, regions, keypoints), optionally matched to a reference image"
 log = logging.getLogger("vservo")
@@ -36,16 +35,7 @@ def add_arguments(p) -> None:
 
 
 def _read_image(path: str, name: str) -> np.ndarray:
-    """RGB image through the reader every command uses (vision.read_image: EXIF orientation applied)."""
-    from vservo.vision import InputError, read_image  # here, not at start-up (OpenCV)
-
-    p = Path(path)
-    if not p.is_file():
-        raise UserError(f"{name} {path}: file not found")
-    try:
-        return read_image(p)  # the one image reader: the pixels every command sees
-    except InputError as exc:
-        raise UserError(f"{name} {path}: not a readable image ({str(exc).removeprefix(str(p) + ': ')})") from None
+    return read_image_arg(path, name)
 
 
 def _parse_color(text):
@@ -79,9 +69,13 @@ def _extract(kind, img, camera, ref_meas, args, matcher=None):
 def run(args) -> int:
     import vservo.vision as V
 
-    camera = V.load_camera(args.camera)
     if args.family not in V.TAG_FAMILIES:
         raise UserError(f"--family: expected one of {sorted(V.TAG_FAMILIES)}, got {args.family!r}")
+    _parse_color(args.color)
+    if args.annotate:
+        inputs = {"IMG": args.image, "--reference": args.reference, "--camera": args.camera}
+        check_output_file(args.annotate, "--annotate", (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"), inputs)
+    camera = load_camera_arg(args.camera, "--camera")
     img = _read_image(args.image, "IMG")
     if img.shape[:2] != (camera.height, camera.width):
         log.warning(
@@ -281,6 +275,5 @@ def _annotate(img, meas, ref_meas, path) -> None:
                 thin,
                 cv2.LINE_AA,
             )
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), vis):
-        raise UserError(f"--annotate {path}: cannot write the image")
+        raise OSError(f"--annotate {path}: OpenCV could not write the image")
