@@ -60,12 +60,33 @@ def _run(scene, scheme, features, start, out):
     return run_teach(opt)
 
 
+def _record_row(name, k, s):
+    """With VSERVO_MATRIX_OUT=FILE, append this run's figures (JSON lines) for the README table."""
+    import os
+
+    path = os.environ.get("VSERVO_MATRIX_OUT")
+    if path:
+        row = {
+            "row": name,
+            "start": k,
+            "converged": s.converged,
+            "stop_rule": s.stop_rule,
+            "steps": s.steps,
+            "position_mm": s.final_position_error_m * 1e3,
+            "heading_deg": s.final_heading_error_deg,
+            "feature_px": s.final_feature_error_px,
+        }
+        with open(path, "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+
 @pytest.mark.parametrize("name, scene, scheme, features, k", CASES)
 def test_scenario_converges(tmp_path, name, scene, scheme, features, k):
     from vservo.scenes import load_scene
 
     start = STARTS[scene][k]
     s = _run(scene, scheme, features, start, tmp_path)
+    _record_row(name, k, s)
     assert s.converged, s.reason
     limits = ACCEPT[name]
     assert s.stop_rule in limits["feature_px"], f"ended by {s.stop_rule}; row expects {sorted(limits['feature_px'])}"
