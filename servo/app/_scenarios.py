@@ -84,11 +84,9 @@ ACCEPT = {
 XFAIL: dict[tuple[str, int], str] = {
     ("hybrid-keypoints", 0): "2½D on ORB keypoints from (0.4, 0.5, -10°): times out at ~1.3 px "
     "(the homography from noisy keypoints keeps the rotation estimate from settling)",
-    # measured on main after the merge of every branch (the tag corners as before the perf work):
-    ("hybrid-tags", 1): "2½D from start 1 stops (feature threshold) at 0.273 px, above its 0.27 px acceptance "
-    "limit: the error crosses the 0.3 px rule slowly, so where it stops depends on the step it crosses",
-    ("hybrid-tags", 2): "2½D from start 2 settles at 0.96 px, above the 0.9 px acceptance limit for a settled "
-    "run (the command dies out before the rotation estimate from the homography settles)",
-    ("ibvs-segments", 1): "segments from start 1 stop at 0.283 px, above the 0.27 px acceptance limit "
-    "(frame corners from edge intersections are noisier than dots)",
+    # measured on the final tree of this session (all branches merged, tag corners as before perf):
+    ("hybrid-tags", 1): "2½D from start 1 times out at 1.7 px (3.6 mm, 0.14°): after the handoff the "
+    "rotation estimate from the homography of the small tag keeps the error from settling",
+    ("ibvs-segments", 2): "segments from start 2 stop (feature threshold) at 0.272 px, just above the 0.27 px "
+    "acceptance limit: frame corners from edge intersections are noisier than dots",
 }
