@@ -85,8 +85,8 @@ XFAIL: dict[tuple[str, int], str] = {
     ("hybrid-keypoints", 0): "2½D on ORB keypoints from (0.4, 0.5, -10°): times out at ~1.3 px "
     "(the homography from noisy keypoints keeps the rotation estimate from settling)",
     # measured on the final tree of this session (all branches merged, tag corners as before perf):
-    ("hybrid-tags", 1): "2½D from start 1 times out at 1.7 px (3.6 mm, 0.14°): after the handoff the "
-    "rotation estimate from the homography of the small tag keeps the error from settling",
+    ("hybrid-tags", 1): "2½D from start 1 times out at 1.7 px (3.6 mm, 0.14°); it converged "
+    "(1.7 mm) in the first version: a regression of this session whose cause is not found yet",
     ("ibvs-segments", 2): "segments from start 2 stop (feature threshold) at 0.272 px, just above the 0.27 px "
     "acceptance limit: frame corners from edge intersections are noisier than dots",
 }
