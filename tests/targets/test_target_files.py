@@ -82,7 +82,7 @@ def test_teach_without_a_scene_writes_the_goal_folder(tmp_path):
     [
         (["--scene", "default"], "--scene: not with --target"),
         (["--camera", None], "needs --reference PHOTO and --camera"),
-        (["--robot", "no_robot.toml"], "robot file 'no_robot.toml': no such file"),
+        (["--robot", "no_robot.toml"], "--robot no_robot.toml: no such file"),
     ],
 )
 def test_teach_target_bad_input_is_exit_2(tmp_path, extra, msg):
