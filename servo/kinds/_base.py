@@ -16,7 +16,7 @@ The registry (``vservo.servo.kinds``) is the only place that maps a name to a ki
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -288,3 +288,11 @@ def as_prediction(ref: Measurement, previous: Measurement) -> Measurement:
         association=ref.association,
         extra=dict(ref.extra),
     )
+
+
+def fronto_parallel_planes(model: FeatureModel, K: int) -> FeatureModel:
+    """``model`` with a fronto-parallel plane at ``Z_default`` for each of the K features where it
+    has no planes (the planar kinds' default when nothing is known of the geometry)."""
+    if model.planes_cd is None:
+        return replace(model, planes_cd=np.tile([0.0, 0.0, 1.0, -model.Z_default], (K, 1)))
+    return model

@@ -10,7 +10,16 @@ import numpy as np
 from vservo.vision import Camera, Measurement, detect_lines, measure_lines, register_lines, wrap_angle
 
 from .._features import FeatureSet
-from ._base import Depth, FeatureKind, FeatureModel, KindDefaults, Reference, SceneTie, as_prediction
+from ._base import (
+    Depth,
+    FeatureKind,
+    FeatureModel,
+    KindDefaults,
+    Reference,
+    SceneTie,
+    as_prediction,
+    fronto_parallel_planes,
+)
 
 __all__ = ["LINES", "Lines"]
 
@@ -48,9 +57,7 @@ class Lines(FeatureKind):
         return measure_lines(image, camera), None
 
     def default_model(self, model: FeatureModel, K: int) -> FeatureModel:
-        if model.planes_cd is None:  # no geometry: a fronto-parallel plane at Z_default
-            return replace(model, planes_cd=np.tile([0.0, 0.0, 1.0, -model.Z_default], (K, 1)))
-        return model
+        return fronto_parallel_planes(model, K)
 
     def measure(self, image, camera: Camera, reference: Reference, previous: Measurement | None, t: float):
         rm = reference.measurement

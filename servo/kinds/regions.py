@@ -9,7 +9,7 @@ import numpy as np
 from vservo.vision import Camera, Measurement, inv_T, measure_regions, predict_uv
 
 from .._features import FeatureSet, MomentFeature, _region_moment_interaction, plane_inverse_depth
-from ._base import Depth, FeatureKind, FeatureModel, KindDefaults, Reference, SceneTie
+from ._base import Depth, FeatureKind, FeatureModel, KindDefaults, Reference, SceneTie, fronto_parallel_planes
 
 __all__ = ["REGIONS", "Regions"]
 
@@ -50,9 +50,7 @@ class Regions(FeatureKind):
         return measure_regions(image, camera), None
 
     def default_model(self, model: FeatureModel, K: int) -> FeatureModel:
-        if model.planes_cd is None:  # no geometry: a fronto-parallel plane at Z_default
-            return replace(model, planes_cd=np.tile([0.0, 0.0, 1.0, -model.Z_default], (K, 1)))
-        return model
+        return fronto_parallel_planes(model, K)
 
     def measure(self, image, camera: Camera, reference: Reference, previous: Measurement | None, t: float):
         rm = reference.measurement
