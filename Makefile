@@ -70,6 +70,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/control.py
 	$(BIN)/python bench/teach.py
 	$(BIN)/python bench/replay.py
+	$(BIN)/python bench/startup.py
 
 # Peer comparisons (bench/peers): a separate environment with the peer libraries beside
 # vservo's own dependencies; vservo itself is imported from the tree (--tree), so BASE=DIR

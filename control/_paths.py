@@ -193,8 +193,6 @@ class Path:
             :data:`CUSP_TANGENT_TURN_RAD` apart, the parameter of minimum :math:`|p'(u)|` between
             them (bounded scalar search on :math:`|p'|^2`). Empty for a path without reversals.
         """
-        from scipy.optimize import minimize_scalar
-
         if u is None:
             u = np.union1d(np.linspace(self.u_min, self.u_max, 4097), self.breakpoints)
         u = self._u(u)
@@ -209,7 +207,11 @@ class Path:
         t = d1[idx] / vp[idx, None]
         cos = np.sum(t[:-1] * t[1:], axis=1)
         out = []
-        for j in np.flatnonzero(cos < math.cos(CUSP_TANGENT_TURN_RAD)):
+        turns = np.flatnonzero(cos < math.cos(CUSP_TANGENT_TURN_RAD))
+        if turns.size:
+            # scipy.optimize costs ~0.3 s to import: only a path that has a cusp pays for it
+            from scipy.optimize import minimize_scalar
+        for j in turns:
             a, b = float(u[idx[j]]), float(u[idx[j + 1]])
             # |p'|^2 is smooth at the cusp (|p'| has a kink): Brent's search converges on it
             res = minimize_scalar(

@@ -32,6 +32,15 @@ PACKAGES = ("vision", "control", "scenes", "servo")
 def use_tree(tree: str | os.PathLike) -> Path:
     """Make ``import vservo.*`` load the packages of source tree ``tree``; returns its path."""
     tree = Path(tree).resolve()
+    sys.path.insert(0, str(stage_tree(tree)))
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    return tree
+
+
+def stage_tree(tree: str | os.PathLike) -> Path:
+    """The staging folder whose ``vservo`` package links to the four packages of ``tree``
+    (created when missing): put it first on ``sys.path`` to import that tree's vservo."""
+    tree = Path(tree).resolve()
     for name in PACKAGES:
         if not (tree / name / "__init__.py").is_file():
             raise SystemExit(f"--tree: {tree} is not a vservo source tree (no {name}/__init__.py)")
@@ -44,9 +53,7 @@ def use_tree(tree: str | os.PathLike) -> Path:
         link = pkg / name
         if not link.is_symlink():
             link.symlink_to(tree / name)
-    sys.path.insert(0, str(stage))
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    return tree
+    return stage
 
 
 def parser(doc: str) -> argparse.ArgumentParser:

@@ -14,8 +14,10 @@ import os
 import re
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 log = logging.getLogger("vservo")
 
@@ -76,6 +78,8 @@ def input_of(msg: object) -> str | None:
 
 def fmt_value(v) -> str:
     """A value as the user typed it: ``0.5``, ``nan``, ``inf``, ``'text'`` (no NumPy reprs)."""
+    import numpy as np  # here, not at start-up: ``vservo --help`` loads no numpy
+
     if isinstance(v, (bool, np.bool_)):
         return str(bool(v))
     if isinstance(v, (int, np.integer)):
@@ -380,6 +384,8 @@ def _inside(p: Path, folder: Path) -> bool:
 # --------------------------------------------------------------------------- output
 def to_jsonable(obj):
     """numpy arrays and scalars, Paths and tuples to plain JSON types; NaN/inf to null."""
+    import numpy as np  # here, not at start-up: ``vservo --help`` loads no numpy
+
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -86,10 +86,12 @@ def _load(name: str):
 def build_parser(only: str | None | bool = True) -> tuple[argparse.ArgumentParser, dict]:
     """The parser and the command modules.
 
-    ``only``: ``True`` (default) adds every command's arguments; a command name adds that
-    command's only, and ``None`` none (the other subcommands are listed with their help line):
-    ``add_arguments`` may import what its choices need (a registry, a library), which a start
-    of ``vservo --help`` or of another command should not pay for.
+    ``only``: ``True`` (default) adds every command's arguments (all modules loaded); a command
+    name adds that command's only and loads no other command module (the others are bare
+    subparsers, so the name still parses); ``None`` loads every module for its help line and adds
+    no arguments: ``add_arguments`` may import what its choices need (a registry, a library),
+    which a start of ``vservo --help`` or of another command should not pay for. The modules
+    dict holds the loaded modules.
     """
     parser = _Parser(
         prog="vservo",
@@ -100,12 +102,15 @@ def build_parser(only: str | None | bool = True) -> tuple[argparse.ArgumentParse
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules = {}
     for name in COMMANDS:
-        mod = _load(name)
-        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
-        if only is True or only == name:
-            mod.add_arguments(p)
+        if only is True or only is None or only == name:
+            mod = _load(name)
+            p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+            if only is True or only == name:
+                mod.add_arguments(p)
+            modules[name] = mod
+        else:  # another command is named: this one's module (and what it imports) is not loaded
+            p = sub.add_parser(name)
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of an error")
-        modules[name] = mod
     return parser, modules
 
 

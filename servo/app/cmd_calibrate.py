@@ -5,8 +5,6 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import numpy as np
-
 from ._cliutil import EXIT_FAILED, UserError, add_json_flag, check_output_file, emit_json
 
 HELP = "camera calibration from chessboard or ChArUco views (image files, folders or a video)"
@@ -35,6 +33,8 @@ def _views(inputs):
     """(name, RGB image or None) for every view, in the order given, through the one frame reader
     (``vision.open_source``: images with their EXIF orientation, folders sorted by name, videos,
     bags). A video or bag gives at most :data:`MAX_VIDEO_VIEWS` frames, evenly spaced."""
+    import numpy as np
+
     from vservo.vision import InputError, open_source
 
     for text in inputs:
@@ -60,6 +60,8 @@ def _views(inputs):
 
 
 def run(args) -> int:
+    import numpy as np
+
     import vservo.vision as V
 
     try:

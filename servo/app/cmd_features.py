@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import logging
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from ._cliutil import UserError, add_json_flag, check_output_file, emit_json, load_camera_arg, read_image_arg
+
+if TYPE_CHECKING:
+    import numpy as np
 
 HELP = "extract image features (dots, tags, lines, regions, keypoints), optionally matched to a reference image"
 log = logging.getLogger("vservo")
@@ -67,6 +69,8 @@ def _extract(kind, img, camera, ref_meas, args, matcher=None):
 
 
 def run(args) -> int:
+    import numpy as np
+
     import vservo.vision as V
 
     if args.family not in V.TAG_FAMILIES:
@@ -233,11 +237,14 @@ def _warn(args, kind, out) -> None:
 
 def _annotation_scale(shape) -> float:
     """Marker and text size factor: 1 at 640x480, growing with the image diagonal."""
+    import numpy as np
+
     return max(1.0, float(np.hypot(shape[0], shape[1])) / 800.0)
 
 
 def _annotate(img, meas, ref_meas, path) -> None:
     import cv2  # here, not at start-up
+    import numpy as np
 
     if img.ndim == 2:
         vis = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)

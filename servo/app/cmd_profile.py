@@ -7,8 +7,6 @@ import logging
 import math
 import time
 
-import numpy as np
-
 from ._cliutil import (
     EXIT_FAILED,
     EXIT_OK,
@@ -80,6 +78,7 @@ def write_profile_csv(profile, file) -> None:
 
 def plot_profile(profile, file) -> None:
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -6,10 +6,6 @@ import csv
 import logging
 from pathlib import Path
 
-import numpy as np
-
-from vservo.control import BUILTIN_TRAJECTORIES  # the library itself loads in run()
-
 from ._cliutil import (
     EXIT_FAILED,
     EXIT_OK,
@@ -39,6 +35,8 @@ MIN_TRACK_STEPS = 10
 
 
 def add_arguments(p) -> None:
+    from vservo.control import BUILTIN_TRAJECTORIES  # numpy and the library load with the command only
+
     p.add_argument(
         "--trajectory",
         required=True,
@@ -82,6 +80,7 @@ def add_arguments(p) -> None:
 
 def _plot(res, file) -> None:
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -177,7 +176,16 @@ def _check_steps(duration: float, Ts: float, horizon: int, source: str) -> None:
 
 
 def run(args) -> int:
-    from vservo.control import builtin_trajectory, load_trajectory_csv, make_tracker, read_csv_columns, track
+    import numpy as np
+
+    from vservo.control import (
+        BUILTIN_TRAJECTORIES,
+        builtin_trajectory,
+        load_trajectory_csv,
+        make_tracker,
+        read_csv_columns,
+        track,
+    )
 
     out_dir = check_output_dir(args.out, "--out", {"--trajectory": args.trajectory}) if args.out else None
     q_start = parse_pose(args.start, "--start") if args.start is not None else None
