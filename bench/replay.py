@@ -26,11 +26,14 @@ import _common  # noqa: F401  (puts the repo on sys.path)
 import cv2
 from _common import parser, report
 
+#: the scene each feature kind is replayed on (keypoints need the textured poster)
+SCENES = {"dots": "default", "tags": "default", "keypoints": "poster"}
 
-def render_frames(n: int):
+
+def render_frames(n: int, scene_name: str = "default"):
     from vservo.scenes import load_scene, render
 
-    scene = load_scene("default")
+    scene = load_scene(scene_name)
     gx, gy, gphi = scene.goal
     frames = []
     for j in range(n):
@@ -140,24 +143,33 @@ def decode_ms(path: Path) -> float:
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=60, help="rendered frames per case (default 60)")
+    p.add_argument("--features", default=",".join(SCENES), help=f"comma-separated kinds (default {','.join(SCENES)})")
     args = p.parse_args()
     repeat = args.repeat or 5
     from vservo.servo.app import ReplayOptions, run_replay
     from vservo.vision import save_camera
 
-    scene, ref_rgb, frames = render_frames(args.frames)
-    camera = scene.camera
+    kinds = args.features.split(",")
+    rendered = {name: render_frames(args.frames, name) for name in {SCENES[k] for k in kinds}}
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmpd:
         tmp = Path(tmpd)
-        cv2.imwrite(str(tmp / "reference.png"), cv2.cvtColor(ref_rgb, cv2.COLOR_RGB2BGR))
-        save_camera(camera, tmp / "camera.yaml")
-        vw = cv2.VideoWriter(str(tmp / "in.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 20.0, (camera.width, camera.height))
-        for f in frames:
-            vw.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
-        vw.release()
-        dec = decode_ms(tmp / "in.mp4")
-        for features in ("dots", "tags"):
+        dec = {}
+        for name, (scene, ref_rgb, frames) in rendered.items():
+            camera = scene.camera
+            cv2.imwrite(str(tmp / f"reference_{name}.png"), cv2.cvtColor(ref_rgb, cv2.COLOR_RGB2BGR))
+            save_camera(camera, tmp / "camera.yaml")  # one camera for every scene (640x480, 60 deg)
+            vw = cv2.VideoWriter(
+                str(tmp / f"in_{name}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 20.0, (camera.width, camera.height)
+            )
+            for f in frames:
+                vw.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+            vw.release()
+            dec[name] = decode_ms(tmp / f"in_{name}.mp4")
+        for features in kinds:
+            name = SCENES[features]
+            scene, ref_rgb, frames = rendered[name]
+            camera = scene.camera
             cfg, reference = case_setup(scene, ref_rgb, features)
             stages = stage_times(frames, reference, cfg, camera, tmp)
             # a config.toml for the end-to-end replay
@@ -191,8 +203,8 @@ def main() -> None:
                 for r in range(max(2, repeat // 2) + 1):
                     s = run_replay(
                         ReplayOptions(
-                            tmp / "in.mp4",
-                            tmp / "reference.png",
+                            tmp / f"in_{name}.mp4",
+                            tmp / f"reference_{name}.png",
                             tmp / f"out{r}",
                             tmp / "camera.yaml",
                             tmp / f"config_{features}.toml",
@@ -213,7 +225,7 @@ def main() -> None:
                         "ms_per_frame": 1e3 / fps,
                         "ok": f"{e2e[0]['frames_ok']}/{e2e[0]['frames']}",
                         **stages,
-                        "decode_ms": dec,
+                        "decode_ms": dec[name],
                     }
                 )
     cols = [
@@ -229,8 +241,8 @@ def main() -> None:
         ("decode_ms", "mp4 decode ms"),
     ]
     report(
-        f"replay throughput, 640x480, {args.frames} frames, median of {repeat} (target >= 200 frames/s: dots, "
-        "no video)",
+        f"replay throughput, 640x480, {args.frames} frames, median of {repeat} (targets: dots >= 200 frames/s "
+        "without video, keypoints >= 30)",
         rows,
         cols,
         args.json,

@@ -600,25 +600,36 @@ class FeatureSet:
         if len(valid) != n:
             raise ValueError(f"valid: expected {n} flags, got {len(valid)}")
         object.__setattr__(self, "valid", valid)
+        all_points = bool(feats) and all(type(f) is PointFeature for f in feats)
+        wrows = None
         if self.weights is None:
             w = tuple(np.ones(f.dim) for f in feats)
         else:
             if len(self.weights) != n:
                 raise ValueError(f"weights: expected {n} entries, got {len(self.weights)}")
-            w = tuple(
-                np.array(wi, dtype=float)
-                if np.shape(wi) == (f.dim,)
-                else np.broadcast_to(np.asarray(wi, dtype=float), (f.dim,)).copy()
-                for wi, f in zip(self.weights, feats)
-            )
+            if all_points and all(type(wi) in (float, int) for wi in self.weights):
+                # points with scalar weights (every point kind, each frame; 1000 keypoints): one
+                # (N, 2) array, read-only, whose rows are the per-feature weights (same values)
+                W = np.repeat(np.array(self.weights, dtype=float)[:, None], 2, axis=1)
+                W.flags.writeable = False
+                w, wrows = tuple(W), W.reshape(-1)
+            else:
+                w = tuple(
+                    np.array(wi, dtype=float)
+                    if np.shape(wi) == (f.dim,)
+                    else np.broadcast_to(np.asarray(wi, dtype=float), (f.dim,)).copy()
+                    for wi, f in zip(self.weights, feats)
+                )
         object.__setattr__(self, "weights", w)
         # All points (the common case): (x, y, Z) and the row weights as arrays, so that the
         # stacked value/L/error are built in one vectorised step (same arithmetic, same bits).
         pts = None
-        if feats and all(type(f) is PointFeature for f in feats):
+        if all_points:
             pts = np.array([(f.x, f.y, f.Z) for f in feats])
+            if wrows is None:
+                wrows = np.concatenate(w)
         object.__setattr__(self, "_pts", pts)
-        object.__setattr__(self, "_wrows", np.concatenate(w) if pts is not None else None)
+        object.__setattr__(self, "_wrows", wrows)
 
     def _rows(self, mask) -> np.ndarray | None:
         """Row selector (2N,) for the point path, None when every feature is kept."""
@@ -632,7 +643,8 @@ class FeatureSet:
         """Points from normalized coordinates ``xy`` (N, 2) and depths ``Z`` (N,) or scalar [m]."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         Z = np.broadcast_to(np.asarray(Z, dtype=float), (len(xy),))
-        return cls(tuple(PointFeature(float(a), float(b), float(z)) for (a, b), z in zip(xy, Z)), valid, weights)
+        # tolist(): Python floats without a numpy scalar per element (the same doubles)
+        return cls(tuple(PointFeature(a, b, z) for (a, b), z in zip(xy.tolist(), Z.tolist())), valid, weights)
 
     @classmethod
     def from_lines(cls, rho_theta, planes, valid=None, weights=None) -> FeatureSet:

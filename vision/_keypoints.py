@@ -251,20 +251,16 @@ class KeypointMatcher:
             )
         uv = np.array([k.pt for k in kps], float)
         knn = self._bf.knnMatch(desc, self.ref_desc, k=2)  # query: current, train: reference
-        q_l: list[int] = []
-        t_l: list[int] = []
-        d_l: list[float] = []
-        for pair in knn:
-            if len(pair) < 2:
-                continue
-            m0, m1 = pair
-            if m0.distance < self.ratio * m1.distance:
-                q_l.append(m0.queryIdx)
-                t_l.append(m0.trainIdx)
-                d_l.append(m0.distance)
-        if not q_l:
+        # the pairs' fields in one pass, then Lowe's ratio test on arrays (float64: the same
+        # comparison as on the Python floats of the DMatch objects)
+        pairs = [(a.queryIdx, a.trainIdx, a.distance, b.distance) for a, b in (p for p in knn if len(p) == 2)]
+        if not pairs:
             return self._refused(0, 0, None, "no match passed the ratio test")
-        q, t, dist = np.array(q_l), np.array(t_l), np.array(d_l, float)
+        cols = np.array(pairs, dtype=float)
+        passed = cols[:, 2] < self.ratio * cols[:, 3]
+        if not passed.any():
+            return self._refused(0, 0, None, "no match passed the ratio test")
+        q, t, dist = cols[passed, 0].astype(int), cols[passed, 1].astype(int), cols[passed, 2]
         # one current keypoint per reference keypoint: keep the best distance
         order = np.lexsort((dist, t))
         t_s = t[order]

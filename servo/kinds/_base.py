@@ -212,11 +212,12 @@ class FeatureKind:
         """THE Measurement → FeatureSet builder (points: ``FeatureSet.from_points``)."""
         v = meas.valid if valid is None else valid
         w = np.ones(len(meas)) if weights is None else weights
+        if isinstance(w, np.ndarray) and w.ndim == 1:  # one scalar per point: Python floats, at once
+            wl = np.asarray(w, dtype=float).tolist()
+        else:
+            wl = [wk if np.ndim(wk) else float(wk) for wk in w]
         return FeatureSet.from_points(
-            np.nan_to_num(meas.values),
-            depth.Z,
-            valid=tuple(bool(x) for x in v),
-            weights=[wk if np.ndim(wk) else float(wk) for wk in w],
+            np.nan_to_num(meas.values), depth.Z, valid=tuple(np.asarray(v, dtype=bool).tolist()), weights=wl
         )
 
     def ok_fraction(self, n_valid: int, n_reference: int) -> float:

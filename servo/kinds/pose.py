@@ -11,6 +11,7 @@ one image point, the depth ratio and the rotation from the plane homography
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,14 +56,26 @@ class Scheme:
         raise NotImplementedError
 
 
+#: s* per reference: the desired features are a function of the reference alone, so each
+#: frame reuses them (1000 keypoints: ~1 ms a frame); entries go with their reference
+_DESIRED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _desired_features(kind: FeatureKind, reference: Reference) -> FeatureSet:
+    got = _DESIRED.get(reference)
+    if got is None or got[0] is not kind:
+        got = (kind, kind.features(reference.measurement, kind.geometry(reference, desired=True)))
+        _DESIRED[reference] = got
+    return got[1]
+
+
 class _IBVS(Scheme):
     name = "ibvs"
 
     def step(self, kind, meas, reference, cfg, cJq, valid, weights, cTt) -> LawStep:
         law = IBVS(gain=cfg.law_gain, L_from=cfg.L_from, stop_error=_NEVER, warn_margin=False)
         s = kind.features(meas, kind.geometry(reference, cTt), valid, weights)
-        s_star = kind.features(reference.measurement, kind.geometry(reference, desired=True))
-        return LawStep(law(s, s_star, cJq))
+        return LawStep(law(s, _desired_features(kind, reference), cJq))
 
 
 class _PBVS(Scheme):
