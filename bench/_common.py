@@ -17,7 +17,20 @@ def parser(description: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE ('-' for stdout)")
     p.add_argument("--repeat", type=int, default=None, help="timed repetitions per case")
+    p.add_argument(
+        "--tree", default=None, help="vservo source tree to time (default: the installed one; bench/trees.py uses it)"
+    )
     return p
+
+
+def use_tree(tree: str | None) -> None:
+    """With ``tree``: ``import vservo.*`` loads that checkout's packages (a staging folder of
+    links first on ``sys.path``, as bench/peers does). Call before importing vservo."""
+    if tree:
+        sys.path.insert(0, str(Path(__file__).resolve().parent / "peers"))
+        from _peers import stage_tree
+
+        sys.path.insert(0, str(stage_tree(tree)))
 
 
 def median_time(fn, repeat: int, warmup: int = 3) -> tuple[float, list[float]]:

@@ -113,7 +113,8 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
         cs = _refine_edges_iterated(gray, cs, 2 + _BITS.get(family, 6))
     order = np.argsort(ids, kind="stable")
     ids, cs = ids[order], cs[order]
-    _, first = np.unique(ids, return_index=True)
+    first = np.ones(len(ids), bool)  # the first detection of each id (as np.unique's return_index)
+    first[1:] = ids[1:] != ids[:-1]
     return TagSet(ids[first], cs[first])
 
 
@@ -214,34 +215,35 @@ def _refine_quads(
     4 px, has fewer than 5 valid profiles, or the new corners move more than
     ``max(3, 0.8 cell)`` px. Points are complex numbers ``x + iy`` here.
     """
-    q = np.asarray(quads, float)
+    q = np.ascontiguousarray(quads, dtype=float)
     M = len(q)
     if M == 0:
         return q.copy()
-    z = q[..., 0] + 1j * q[..., 1]  # (M, 4) corners; side k runs from corner k to k+1
+    # Fewest numpy calls: each costs microseconds on these small arrays, more than the arithmetic
+    # (mean -> sum / 4 and clip -> minimum/maximum below give the same values, faster).
+    z = q.view(np.complex128)[..., 0]  # (M, 4) corners x + iy, a view; side k runs from corner k to k+1
     e = z[:, _NEXT] - z
     L = np.abs(e)
-    side = L.mean(axis=1)
-    R = np.clip(0.7 * side / cells, 1.0, 4.0)  # profile half-length per quad [px]
+    side = L.sum(axis=1) / 4
+    R = np.minimum(np.maximum(0.7 * side / cells, 1.0), 4.0)  # profile half-length per quad [px]
     good = (L >= 4).all(axis=1)
     L = np.maximum(L, 1e-9)
     nrm = -1j * e / L  # (dy, -dx): a unit normal, flipped below to point outwards
-    nrm *= np.where((np.conj(nrm) * (z + 0.5 * e - z.mean(axis=1, keepdims=True))).real < 0, -1.0, 1.0)
-    m = np.minimum(0.15, 1.5 * R[:, None] / L + 0.05)  # (M, 4) margins at the side ends
-    P = z[..., None] + e[..., None] * (m[..., None] + (1.0 - 2.0 * m[..., None]) * np.linspace(0.0, 1.0, n_samples))
+    inward = (np.conj(nrm) * (z + 0.5 * e - z.sum(axis=1, keepdims=True) / 4)).real < 0
+    nrm *= _FLIP[inward.view(np.uint8)]
+    m = np.minimum(0.15, 1.5 * R[:, None] / L + 0.05)[..., None]  # (M, 4, 1) margins at the side ends
+    P = z[..., None] + e[..., None] * (m + (1.0 - 2.0 * m) * _unit_steps(n_samples))
     # profiles: s = -R + step * j (as edge_offsets: np.arange(-R, R, step)); past a quad's own
     # ns samples they repeat its last one, so no crossing can appear there
     ns = np.floor(2.0 * R / _PROFILE_STEP + 1e-9).astype(int) + 1
     K = int(ns.max())
-    s = -R[:, None] + _PROFILE_STEP * np.minimum(np.arange(K)[None, :], (ns - 1)[:, None])  # (M, K)
-    pts = (P[..., None] + s[:, None, None, :] * nrm[..., None, None]).reshape(-1, K)
-    prof = cv2.remap(
-        gray,
-        pts.real.astype(np.float32),
-        pts.imag.astype(np.float32),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )  # (M*4*n, K) float32
+    s = -R[:, None] + _PROFILE_STEP * np.minimum(np.arange(K), (ns - 1)[:, None])  # (M, K)
+    pts = P[..., None] + s[:, None, None, :] * nrm[..., None, None]  # (M, 4, n, K)
+    mx = np.empty((M * 4 * n_samples, K), np.float32)
+    my = np.empty_like(mx)
+    mx.reshape(pts.shape)[...] = pts.real
+    my.reshape(pts.shape)[...] = pts.imag
+    prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (M*4*n, K) uint8
     off, ok = _crossings(prof.reshape(M, 4 * n_samples, K), R, ns, min_step=15.0)
     off = off.reshape(M, 4, n_samples)
     ok = ok.reshape(M, 4, n_samples)
@@ -256,11 +258,25 @@ def _refine_quads(
     a1, b1, c1 = lx[:, _PREV], ly[:, _PREV], rhs[:, _PREV]
     det = a1 * ly - lx * b1
     good &= (np.abs(det) >= 1e-12).all(axis=1)
-    det = np.where(det == 0, 1.0, det)
-    out = np.stack([(c1 * ly - rhs * b1) / det, (a1 * rhs - lx * c1) / det], axis=-1)
-    moved = np.hypot(out[..., 0] - q[..., 0], out[..., 1] - q[..., 1]).max(axis=1)
+    det[det == 0] = 1.0
+    out = np.empty_like(q)
+    ox = np.divide(c1 * ly - rhs * b1, det, out=out[..., 0])
+    oy = np.divide(a1 * rhs - lx * c1, det, out=out[..., 1])
+    moved = np.hypot(ox - q[..., 0], oy - q[..., 1]).max(axis=1)
     good &= np.isfinite(moved) & (moved <= np.maximum(3.0, 0.8 * side / cells))
     return np.where(good[:, None, None], out, q)
+
+
+_FLIP = np.array([1.0, -1.0])  # by "points inwards" (False, True)
+_UNIT_STEPS: dict[int, np.ndarray] = {}
+
+
+def _unit_steps(n: int) -> np.ndarray:
+    """``np.linspace(0, 1, n)``, computed once per ``n``."""
+    v = _UNIT_STEPS.get(n)
+    if v is None:
+        v = _UNIT_STEPS[n] = np.linspace(0.0, 1.0, n)
+    return v
 
 
 def _refit_without_outliers(Ex, Ey, ok, cx, cy, lx, ly):
@@ -268,15 +284,11 @@ def _refit_without_outliers(Ex, Ey, ok, cx, cy, lx, ly):
     from them, where that leaves at least 5 (else the first fit stands)."""
     absr = np.abs((Ex - cx[..., None]) * lx[..., None] + (Ey - cy[..., None]) * ly[..., None])
     # median of |r| over the valid profiles of each side (invalid ones sorted to the end)
-    srt = np.sort(np.where(ok, absr, np.inf), axis=2)
+    srt = np.sort(np.where(ok, absr, np.inf), axis=2).reshape(-1, absr.shape[2])
     cnt = ok.sum(axis=2)
-    med = (
-        0.5
-        * (
-            np.take_along_axis(srt, (np.maximum(cnt - 1, 0) // 2)[..., None], 2)
-            + np.take_along_axis(srt, (cnt // 2)[..., None], 2)
-        )[..., 0]
-    )
+    c = cnt.reshape(-1)
+    rows = np.arange(len(c))
+    med = (0.5 * (srt[rows, np.maximum(c - 1, 0) // 2] + srt[rows, c // 2])).reshape(cnt.shape)
     keep = ok & (absr <= np.maximum(3.0 * 1.4826 * med, 0.05)[..., None])
     nk = keep.sum(axis=2)
     refit = (nk < cnt) & (nk >= 5)  # some outliers, enough left: fit again without them
@@ -300,29 +312,34 @@ def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: flo
     (offset [px] (M, r), ok (M, r)); invalid offsets are 0.
     """
     M, r, K = prof.shape
-    k = np.clip(ns // 4, 1, 3)
+    k = np.minimum(np.maximum(ns // 4, 1), 3)
     q = np.arange(M)[:, None]
-    w3 = (np.arange(3)[None, :] < k[:, None]) / k[:, None]  # (M, 3) weights of the 3 end samples
+    w3 = (k[:, None] > _AR3) / k[:, None]  # (M, 3) weights of the 3 end samples
     # (M, 3) the last k samples (entries past k carry weight 0: clipped to stay in the array)
-    tail = np.clip(ns[:, None] - k[:, None] + np.arange(3)[None, :], 0, (ns - 1)[:, None])
-    lo = np.einsum("mjr,mj->mr", prof[q, :, np.arange(3)[None, :]], w3)
+    tail = np.minimum(np.maximum(ns[:, None] - k[:, None] + _AR3, 0), (ns - 1)[:, None])
+    lo = np.einsum("mjr,mj->mr", prof[q, :, _AR3], w3)
     hi = np.einsum("mjr,mj->mr", prof[q, :, tail], w3)
     mid = 0.5 * (lo + hi)
     above = prof > mid[..., None]
     ch = above[..., 1:] != above[..., :-1]
     # the change nearest the profile centre: largest weight K - |j - centre| where it changes
     centre = (half / _PROFILE_STEP - 0.5)[:, None]
-    wgt = (K - np.abs(np.arange(K - 1)[None, :] - centre)).astype(np.float32)[:, None, :]  # (M, 1, K-1) > 0
+    wgt = (K - np.abs(np.arange(K - 1) - centre)).astype(np.float32)[:, None, :]  # (M, 1, K-1) > 0
     score = ch * wgt
     jj = np.argmax(score, axis=2)  # (M, r)
-    crossed = np.take_along_axis(score, jj[..., None], axis=2)[..., 0] > 0
-    flat = (np.arange(M * r) * K).reshape(M, r) + jj
+    base = np.arange(M * r).reshape(M, r)
+    crossed = score.reshape(-1)[base * (K - 1) + jj] > 0
+    flat = base * K + jj
     pf = prof.reshape(-1)
     p0 = pf[flat] - mid
     den = p0 - (pf[flat + 1] - mid)  # non-zero where the profile crosses mid between j and j+1
     off = -half[:, None] + _PROFILE_STEP * (jj + p0 / np.where(crossed, den, 1.0))
     ok = ((hi - lo) > min_step) & crossed & (np.abs(off) < half[:, None])
-    return np.where(ok, off, 0.0), ok
+    off[~ok] = 0.0
+    return off, ok
+
+
+_AR3 = np.arange(3)
 
 
 def _tls_lines(Ex: np.ndarray, Ey: np.ndarray, w: np.ndarray):
