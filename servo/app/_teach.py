@@ -127,13 +127,22 @@ def default_features(scene: Scene | TargetSet) -> str:
 
 # --------------------------------------------------------------------------- pose from known targets
 def estimate_camera_pose(image, camera: Camera, scene: Scene | TargetSet, matchers: dict | None = None, wTc_pred=None):
-    """``wTc`` from the known targets seen in ``image`` (tags, else dots, else poster), or None.
+    """``wTc`` from the known targets seen in ``image`` (tags, with the dots seen beside them;
+    else dots; else poster), or None.
 
     ``w`` is the frame of ``scene``'s targets: a scene's world, or a target file's own frame.
 
-    Returns ``(wTc, how, reproj_px)``. With a prediction ``wTc_pred``, an ambiguous planar pose
-    (the two IPPE solutions fit about equally well: small or far targets) is resolved by taking
-    the solution nearer to the prediction.
+    Returns ``(wTc, how, reproj_px)`` (``how``: ``"tags"``, ``"tags+dots"``, ``"dots"``,
+    ``"poster"``). With a prediction ``wTc_pred``, an ambiguous planar pose (the two IPPE
+    solutions fit about equally well: small or far targets) is resolved by taking the solution
+    nearer to the prediction.
+
+    A tag alone is a small planar target: its pose is well fixed along the line of sight but
+    poorly in rotation (measured on the default scene's 0.12 m tag at 0.6-1.5 m: robot lateral
+    errors up to ±5 cm and headings up to ±2.5°, coupled). When dot targets are in view too,
+    their blobs are associated through the tag's pose (:func:`vservo.vision.localize_points`
+    with it as the prior) and one PnP runs on the tag corners and the dots together
+    (:func:`_fuse_dots`).
     """
     tags = [t for t in scene.targets if isinstance(t, Tag)]
     if tags:
@@ -148,7 +157,10 @@ def estimate_camera_pose(image, camera: Camera, scene: Scene | TargetSet, matche
                         tag_P.extend(p for _, p in tg.points)
                         tag_uv.extend(corners)
         if len(tag_P) >= 4:
-            return _pnp_world(np.array(tag_P), np.array(tag_uv), camera, "tags", wTc_pred)
+            res = _pnp_world(np.array(tag_P), np.array(tag_uv), camera, "tags", wTc_pred)
+            if res[0] is not None:
+                return _fuse_dots(image, camera, scene, np.array(tag_P), np.array(tag_uv), res, wTc_pred)
+            return res
     for dt_ in scene.targets:
         if isinstance(dt_, Dots) and len(dt_.points) >= 4:
             res = _dots_pose(image, camera, dt_, wTc_pred)
@@ -188,6 +200,45 @@ def _pnp_world(P_w, uv, camera, how, wTc_pred=None):
 #: the default scene's 4-dot target at 1.6-2.2 m (35-48 px), its position error is 0.4-3 cm, worse
 #: than odometry over the seconds it takes to see the tag again
 DOTS_MIN_SPAN_PX = 60.0
+
+
+def _fuse_dots(image, camera, scene, P_w, uv, tag_pose, wTc_pred=None):
+    """The tags' pose ``tag_pose`` = ``(wTc, how, reproj_px)`` refined with the scene's dot
+    targets in view: each target's blobs associated through that pose, then one PnP on the tag
+    corners and the associated dots; ``tag_pose`` unchanged when no dot target is found or the
+    joint fit is not better than :data:`FUSED_MAX_REPROJ_PX`."""
+    dot_targets = [t for t in scene.targets if isinstance(t, Dots) and len(t.points) >= 4]
+    if not dot_targets:
+        return tag_pose
+    dots = detect_dots(image)
+    if len(dots) < 4:
+        return tag_pose
+    wTc_tag = tag_pose[0]
+    P_all, uv_all = [P_w], [uv]
+    for target in dot_targets:
+        P_tw = np.array([p for _, p in target.points])
+        tTw = inv_T(target.wTt)
+        P_t = P_tw @ tTw[:3, :3].T + tTw[:3, 3]
+        sol, assign = localize_points(P_t, dots.uv_px, camera, inv_T(wTc_tag) @ target.wTt)
+        if sol is None:
+            continue
+        ok = assign >= 0
+        P_all.append(P_tw[ok])
+        uv_all.append(dots.uv_px[assign[ok]])
+    if len(P_all) == 1:
+        return tag_pose
+    fused = _pnp_world(
+        np.vstack(P_all), np.vstack(uv_all), camera, "tags+dots", wTc_tag if wTc_pred is None else wTc_pred
+    )
+    if fused[0] is None or not fused[2] < FUSED_MAX_REPROJ_PX:
+        return tag_pose
+    return fused
+
+
+#: the joint tag + dots fit is kept when its RMS reprojection error is below this [px]: tag corners
+#: and blob centroids are both sub-pixel (0.02-0.3 px measured on the rendered scenes), so a larger
+#: error means a dot was associated wrongly or the blobs are not the target's
+FUSED_MAX_REPROJ_PX = 0.5
 
 
 def _dots_pose(image, camera, target: Dots, wTc_pred=None):
