@@ -184,17 +184,21 @@ def _refine_edges_iterated(gray: np.ndarray, quads: np.ndarray, cells: int, pass
     together (the per-quad loop of the former implementation, same results)."""
     q0 = np.array(quads, float).reshape(-1, 4, 2)
     q = q0.copy()
-    active = np.ones(len(q), bool)
-    for _ in range(passes):
-        if not active.any():
+    idx = np.arange(len(q))  # the quads still moving
+    for k in range(passes):
+        if not len(idx):
             break
-        idx = np.flatnonzero(active)
-        q1 = _refine_quads(gray, q[idx], cells, _PROFILES_PER_SIDE)
-        moved = np.hypot(*(q1 - q[idx]).transpose(2, 0, 1)).max(axis=1)
+        qa = q if k == 0 else q[idx]  # first pass: all of them, no gather
+        q1 = _refine_quads(gray, qa, cells, _PROFILES_PER_SIDE)
+        d = q1 - qa
+        moved = np.hypot(d[..., 0], d[..., 1]).max(axis=1)
         q[idx] = q1
-        active[idx[moved < 0.05]] = False
-    cell = np.linalg.norm(q0 - q0[:, _NEXT], axis=2).mean(axis=1) / cells
-    ran = np.linalg.norm(q - q0, axis=2).max(axis=1) > np.maximum(3.0, 0.8 * cell)
+        idx = idx[~(moved < 0.05)]
+    # np.linalg.norm's arithmetic (sqrt of the sum of squares) without its wrapper; mean = sum / 4
+    d0 = q0 - q0[:, _NEXT]
+    cell = np.sqrt((d0 * d0).sum(axis=2)).sum(axis=1) / 4 / cells
+    d = q - q0
+    ran = np.sqrt((d * d).sum(axis=2)).max(axis=1) > np.maximum(3.0, 0.8 * cell)
     q[ran] = q0[ran]  # refinement ran away: keep OpenCV's corners
     return q
 
@@ -238,13 +242,17 @@ def _refine_quads(
     ns = np.floor(2.0 * R / _PROFILE_STEP + 1e-9).astype(int) + 1
     K = int(ns.max())
     s = -R[:, None] + _PROFILE_STEP * np.minimum(np.arange(K), (ns - 1)[:, None])  # (M, K)
-    pts = P[..., None] + s[:, None, None, :] * nrm[..., None, None]  # (M, 4, n, K)
-    mx = np.empty((M * 4 * n_samples, K), np.float32)
+    # Sample-major layout (K, M, 4, n): the search along a profile is then a reduction over the
+    # first axis, element-wise over all profiles at once (no loop over profiles in numpy). The
+    # points P + s nrm go straight into the float32 maps (x and y: the real and imaginary parts
+    # of the complex sum, computed in float64 and rounded once, as astype would).
+    sn = s.T[:, :, None] * nrm  # (K, M, 4) complex
+    mx = np.empty((K, M * 4 * n_samples), np.float32)
     my = np.empty_like(mx)
-    mx.reshape(pts.shape)[...] = pts.real
-    my.reshape(pts.shape)[...] = pts.imag
-    prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (M*4*n, K) uint8
-    off, ok = _crossings(prof.reshape(M, 4 * n_samples, K), R, ns, min_step=15.0)
+    np.add(P.real, sn.real[..., None], out=mx.reshape(K, M, 4, n_samples))
+    np.add(P.imag, sn.imag[..., None], out=my.reshape(K, M, 4, n_samples))
+    prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (K, M*4*n) uint8
+    off, ok = _crossings(prof.reshape(K, M, 4 * n_samples), R, ns, min_step=15.0)
     off = off.reshape(M, 4, n_samples)
     ok = ok.reshape(M, 4, n_samples)
     good &= (ok.sum(axis=2) >= 5).all(axis=1)
@@ -306,33 +314,38 @@ _PREV = np.array([3, 0, 1, 2])
 def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: float):
     """Mid-level crossing nearest 0 of each profile (dark -> light), as ``edge_offsets``.
 
-    ``prof`` (M, r, K): r profiles per quad sampled at ``s = -half + step * j`` [px], of which
-    the first ``ns`` (M,) are distinct (the rest repeat the last one). The dark and light
-    levels are the means of the first and last ``clip(ns // 4, 1, 3)`` samples. Returns
-    (offset [px] (M, r), ok (M, r)); invalid offsets are 0.
+    ``prof`` (K, M, r): sample j of the r profiles of each quad, at ``s = -half + step * j``
+    [px], of which the first ``ns`` (M,) are distinct (the rest repeat the last one). The dark
+    and light levels are the means of the first and last ``clip(ns // 4, 1, 3)`` samples.
+    Returns (offset [px] (M, r), ok (M, r)); invalid offsets are 0.
     """
-    M, r, K = prof.shape
+    K, M, r = prof.shape
     k = np.minimum(np.maximum(ns // 4, 1), 3)
     q = np.arange(M)[:, None]
     w3 = (k[:, None] > _AR3) / k[:, None]  # (M, 3) weights of the 3 end samples
     # (M, 3) the last k samples (entries past k carry weight 0: clipped to stay in the array)
     tail = np.minimum(np.maximum(ns[:, None] - k[:, None] + _AR3, 0), (ns - 1)[:, None])
-    lo = np.einsum("mjr,mj->mr", prof[q, :, _AR3], w3)
-    hi = np.einsum("mjr,mj->mr", prof[q, :, tail], w3)
+    lo = np.einsum("mjr,mj->mr", np.ascontiguousarray(prof[:3].transpose(1, 0, 2)), w3)
+    hi = np.einsum("mjr,mj->mr", prof[tail, q], w3)
     mid = 0.5 * (lo + hi)
-    above = prof > mid[..., None]
-    ch = above[..., 1:] != above[..., :-1]
-    # the change nearest the profile centre: largest weight K - |j - centre| where it changes
-    centre = (half / _PROFILE_STEP - 0.5)[:, None]
-    wgt = (K - np.abs(np.arange(K - 1) - centre)).astype(np.float32)[:, None, :]  # (M, 1, K-1) > 0
-    score = ch * wgt
-    jj = np.argmax(score, axis=2)  # (M, r)
-    base = np.arange(M * r).reshape(M, r)
-    crossed = score.reshape(-1)[base * (K - 1) + jj] > 0
-    flat = base * K + jj
+    # prof holds integers: prof > mid <=> prof > floor(mid) (0 <= mid <= 255), compared in int16
+    above = prof > np.floor(mid).astype(np.int16)
+    ch = above[1:] != above[:-1]  # (K-1, M, r): a change between samples j and j+1
+    # the change nearest the profile centre: largest weight w = K - |j - centre| (float32), on a
+    # tie the smaller j; as one integer key per (quad, j), w * 2^29 + (63 - j), unique (w in
+    # [1, 64): its float32 ulp times 2^29 is >= 64; here w >= 5.5 and j <= 31, as K <= 33 and
+    # K >= 2 centre + 1) and 0 where there is no change
+    j = np.arange(K - 1)
+    centre = half / _PROFILE_STEP - 0.5
+    wgt = (K - np.abs(j[:, None] - centre)).astype(np.float32)  # (K-1, M) > 0
+    keys = (wgt.astype(np.float64) * 536870912.0).astype(np.int64) + (63 - j)[:, None]
+    best = (ch * keys[..., None]).max(axis=0)  # (M, r)
+    crossed = best > 0
+    jj = np.where(crossed, 63 - (best & 63), 0)
+    flat = jj * (M * r) + np.arange(M * r).reshape(M, r)
     pf = prof.reshape(-1)
     p0 = pf[flat] - mid
-    den = p0 - (pf[flat + 1] - mid)  # non-zero where the profile crosses mid between j and j+1
+    den = p0 - (pf[flat + M * r] - mid)  # non-zero where the profile crosses mid between j and j+1
     off = -half[:, None] + _PROFILE_STEP * (jj + p0 / np.where(crossed, den, 1.0))
     ok = ((hi - lo) > min_step) & crossed & (np.abs(off) < half[:, None])
     off[~ok] = 0.0
