@@ -10,7 +10,6 @@ and what it needs, not OpenCV or the MPC solvers.
 
 from __future__ import annotations
 
-import ast
 import importlib
 import sys
 from collections.abc import Callable
@@ -19,6 +18,8 @@ from pathlib import Path
 
 def _names(init_file: str) -> dict[str, str]:
     """``{public name: relative submodule}`` from the TYPE_CHECKING block of ``init_file``."""
+    import ast  # here: only when a name is first looked up
+
     tree = ast.parse(Path(init_file).read_text(encoding="utf-8"))
     out: dict[str, str] = {}
     for node in tree.body:
@@ -31,11 +32,21 @@ def _names(init_file: str) -> dict[str, str]:
 
 
 def attach(package: str, init_file: str) -> tuple[Callable[[str], object], Callable[[], list[str]]]:
-    """``(__getattr__, __dir__)`` for the package ``package`` whose ``__init__`` is ``init_file``."""
-    table = _names(init_file)
+    """``(__getattr__, __dir__)`` for the package ``package`` whose ``__init__`` is ``init_file``.
+
+    The ``__init__`` source is read on the first look-up, not at import: a start that uses no
+    name of the package (``vservo --help``) does not parse it."""
+    tables: list[dict[str, str]] = []
+
+    def _table() -> dict[str, str]:
+        if not tables:
+            tables.append(_names(init_file))
+        return tables[0]
 
     def __getattr__(name: str) -> object:
-        sub = table.get(name)
+        if name.startswith("__"):  # dunder probes (copy, pickle, doctest): never a public name
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        sub = _table().get(name)
         if sub is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
         value = getattr(importlib.import_module(sub, package), name)
@@ -43,6 +54,6 @@ def attach(package: str, init_file: str) -> tuple[Callable[[str], object], Calla
         return value
 
     def __dir__() -> list[str]:
-        return sorted(set(vars(sys.modules[package])) | set(table))
+        return sorted(set(vars(sys.modules[package])) | set(_table()))
 
     return __getattr__, __dir__
