@@ -9,7 +9,6 @@ consistent inliers.
 
 from __future__ import annotations
 
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -46,8 +45,6 @@ GATE_MIN_RATIO = 0.15
 GATE_MAX_RESIDUAL = 0.75
 #: a homography must keep orientation and scale the image by at most this factor (either way)
 GATE_MAX_SCALE = 6.0
-#: detections started ahead and not yet matched that a matcher keeps (a replay looks one ahead)
-_MAX_PREFETCHED = 4
 
 
 def _make_detector(method: str, n_features: int):
@@ -217,10 +214,6 @@ class KeypointMatcher:
         self.method, self.ratio, self.model, self.ransac_px = method, float(ratio), model, float(ransac_px)
         self._det, norm = _make_detector(method, n_features)
         self._bf = cv2.BFMatcher(norm, crossCheck=False)
-        self._method, self._n_features = method, n_features
-        self._pool: ThreadPoolExecutor | None = None
-        self._worker_det = None
-        self._pending: dict[int, tuple[object, Future]] = {}
         gray = as_gray(reference, "reference")
         kps, desc = self._det.detectAndCompute(gray, mask)
         self.ref_uv_px = np.array([k.pt for k in kps], float).reshape(-1, 2)
@@ -233,23 +226,6 @@ class KeypointMatcher:
     def ids(self) -> list[str]:
         """Feature ids ``"kp<k>"`` of the reference keypoints, (N_ref,)."""
         return [f"kp{k}" for k in range(len(self.ref_uv_px))]
-
-    def prefetch(self, image) -> None:
-        """Start detecting the keypoints of ``image`` in a worker thread, for a later
-        :meth:`match` of that same array (a replay calls it one frame ahead, so that detection
-        overlaps the rest of the step on a second core). The worker has its own detector with the
-        same parameters: the keypoints are those :meth:`match` would detect itself."""
-        if self._pool is None:
-            det, _ = _make_detector(self._method, self._n_features)
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="keypoints")
-            self._worker_det = det
-        if len(self._pending) >= _MAX_PREFETCHED:  # never matched (a replay that stopped): drop the oldest
-            self._pending.pop(next(iter(self._pending)))
-        self._pending[id(image)] = (image, self._pool.submit(self._detect, self._worker_det, image, None))
-
-    @staticmethod
-    def _detect(det, image, mask):
-        return det.detectAndCompute(as_gray(image), mask)
 
     def match(self, image, mask=None) -> KeypointMatches:
         """Match a current image to the reference.
@@ -267,11 +243,8 @@ class KeypointMatcher:
         the gate (:func:`gate_reason`) has no correspondences, ``accepted = False`` and the
         reason; its candidate and inlier counts are kept.
         """
-        pre = self._pending.pop(id(image), None)
-        if pre is not None and pre[0] is image and mask is None:
-            kps, desc = pre[1].result()  # detected ahead by prefetch (its errors are raised here)
-        else:
-            kps, desc = self._detect(self._det, image, mask)
+        gray = as_gray(image)
+        kps, desc = self._det.detectAndCompute(gray, mask)
         if desc is None or self.ref_desc is None or len(kps) < 2 or len(self.ref_desc) < 2:
             return self._refused(
                 0, 0, None, "no keypoints in the image" if desc is None or len(kps) < 2 else "no reference keypoints"

@@ -23,7 +23,6 @@ message time (``header.stamp``, or the record time when the stamp is zero), from
 
 from __future__ import annotations
 
-import itertools
 import math
 import signal
 import sys
@@ -369,22 +368,9 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
     first_lost: list[int] = []
     state: dict = {"converged_at": None, "rule": "", "last": None}
 
-    prefetch = getattr(reference.matcher, "prefetch", None)  # keypoints: detect one frame ahead
-
     def frames():
-        if prefetch is None:
-            yield from s.first
-            yield from s.frames
-            return
-        ahead = None  # read one frame ahead and start its detection on a second core
-        for fr in itertools.chain(s.first, s.frames):
-            if fr.image is not None and fr.image.shape[:2] == (camera.height, camera.width):
-                prefetch(fr.image)
-            if ahead is not None:
-                yield ahead
-            ahead = fr
-        if ahead is not None:
-            yield ahead
+        yield from s.first
+        yield from s.frames
 
     def record(fr: Frame, status: str, res: StepResult | None, detail: str) -> None:
         guard.check()  # a signal whose exception was lost (a destructor, a C callback) ends the replay here
