@@ -24,9 +24,9 @@ def _rate(spec_path: Path, workers: int, runs: int, batch: int) -> float:
     import dask
     from distributed import Client, LocalCluster, wait
 
-    from vservo.servo.app import load_sweep_spec, run_sweep_batch
+    from vservo.servo.app import SWEEP_WORKER_CONFIG, load_sweep_spec, run_sweep_batch
 
-    dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
+    dask.config.set(SWEEP_WORKER_CONFIG)  # the sweep's own worker settings (spawn, no profiler)
     spec = load_sweep_spec(spec_path)
     with (
         LocalCluster(

@@ -67,6 +67,7 @@ _EXPORTS = {
     "RecordedWorld": "_world",
     "SimWorld": "_world",
     "World": "_world",
+    "SWEEP_WORKER_CONFIG": "_sweep",
     "SweepResult": "_sweep",
     "read_results": "_sweep",
     "run_sweep": "_sweep",
@@ -96,7 +97,7 @@ if TYPE_CHECKING:
     from ._results import ReplayResult, TeachResult
     from ._runfolder import read_log
     from ._scenarios import ACCEPT, MATRIX, STARTS, XFAIL
-    from ._sweep import SweepResult, read_results, run_sweep, run_sweep_batch
+    from ._sweep import SWEEP_WORKER_CONFIG, SweepResult, read_results, run_sweep, run_sweep_batch
     from ._sweep_report import wilson
     from ._sweep_spec import Param, SweepSpec, load_sweep_spec
     from ._teach import TeachOptions, reference_from_scene, reference_from_targets, run_teach, servo_config_for
@@ -155,6 +156,7 @@ __all__ = [
     "Param",
     "SweepSpec",
     "SweepResult",
+    "SWEEP_WORKER_CONFIG",
     "load_sweep_spec",
     "run_sweep",
     "run_sweep_batch",

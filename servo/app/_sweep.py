@@ -31,7 +31,15 @@ from ._runfolder import _cell
 from ._sweep_spec import SweepSpec
 from ._sweep_tasks import COLUMNS, run_batch
 
-__all__ = ["SweepResult", "run_sweep", "run_sweep_batch", "read_results", "batch_size", "results_columns"]
+__all__ = [
+    "SWEEP_WORKER_CONFIG",
+    "SweepResult",
+    "run_sweep",
+    "run_sweep_batch",
+    "read_results",
+    "batch_size",
+    "results_columns",
+]
 
 log = logging.getLogger("vservo")
 
@@ -129,13 +137,26 @@ def _prepare(spec: SweepSpec, out: Path) -> tuple[list[str], set[int]]:
     return columns, done
 
 
+#: dask settings of the local cluster's workers (the nanny hands the client's config to them):
+#: - spawned processes: a forked process hangs once its parent has a GL context (RENDERING.md);
+#: - no statistical profiler: a worker samples its task thread's stack every 10 ms and keeps an
+#:   hour of 1 s profile trees (``profile_history``); measured with tracemalloc over 2,800 sim
+#:   runs in one worker, those trees were the top allocations and the worker's resident memory
+#:   grew 5 kB a run (136 -> 161 MB over 5,000 runs per worker in the 10^4-run atlas). Workers of
+#:   an existing cluster (``--scheduler``) take their own config: start them with
+#:   ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` for the same effect.
+SWEEP_WORKER_CONFIG = {
+    "distributed.worker.multiprocessing-method": "spawn",
+    "distributed.worker.profile.enabled": False,
+}
+
+
 def _client(workers: int | None, scheduler: str | None):
     """A dask client: to ``scheduler`` or to a new local cluster of ``workers`` spawned processes."""
     import dask
     from distributed import Client, LocalCluster
 
-    # spawned workers: a forked process hangs once its parent has a GL context (RENDERING.md)
-    dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
+    dask.config.set(SWEEP_WORKER_CONFIG)
     for name in ("distributed", "tornado"):  # their INFO lines and shutdown noise are not ours to show
         logging.getLogger(name).setLevel(logging.CRITICAL)
     if scheduler:
