@@ -2,34 +2,16 @@
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import io
 import json
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from _clitools import read_rows, vservo  # noqa: F401  (re-exported to the tests)
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "data" / "sample"
-
-
-def vservo(*args) -> tuple[int, str, str]:
-    """Run ``vservo ARGS`` in-process: (exit code, stdout, stderr)."""
-    from vservo.servo.app.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in args])
-    return rc, out.getvalue(), err.getvalue()
-
-
-def read_rows(path) -> list[dict]:
-    """log.csv as a list of rows of strings (exact: the floats as written)."""
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def summary(out_dir) -> dict:
