@@ -72,12 +72,13 @@ def test_small_profile_imports_numpy_only(tmp_path):
     assert loaded == [], f"a small vservo profile imported {loaded}"
 
 
+#: packages whose names pull in the renderer (pyrender on EGL) need GL: the render marker
 PACKAGES = [
     "vservo.vision",
     "vservo.control",
-    "vservo.scenes",
+    pytest.param("vservo.scenes", marks=pytest.mark.render),
     "vservo.servo",
-    "vservo.servo.app",
+    pytest.param("vservo.servo.app", marks=pytest.mark.render),
     "vservo.servo.kinds",
 ]
 
