@@ -211,6 +211,8 @@ class DiffDrive:
         With a pan joint: state ``(x, y, phi, pan)``, command ``(v, omega, pan_rate)``.
     pan_rate_max : float
         [rad/s].
+    pan_limit : float
+        The pan joint's range is ``[-pan_limit, pan_limit]`` [rad] (its hard stops).
     method : {"exact", "euler"}
         Integration of :meth:`step`.
     """
@@ -226,6 +228,7 @@ class DiffDrive:
     mount: CameraMount = field(default_factory=CameraMount)
     pan_joint: bool = False
     pan_rate_max: float = 1.0
+    pan_limit: float = math.pi / 2
     method: str = "exact"
 
     def __post_init__(self):
@@ -234,6 +237,8 @@ class DiffDrive:
             finite_only = name in ("r", "b", "radius")
             if not (val > 0) or (finite_only and not math.isfinite(val)) or math.isnan(val):
                 raise ValueError(f"DiffDrive.{name}: expected a positive number, got {val!r}")
+        if not 0 < self.pan_limit <= math.pi:
+            raise ValueError(f"DiffDrive.pan_limit: expected an angle in (0, pi] [rad], got {self.pan_limit!r}")
         if self.method not in ("exact", "euler"):
             raise ValueError(f"DiffDrive.method: expected 'exact' or 'euler', got {self.method!r}")
 
@@ -316,8 +321,8 @@ class DiffDrive:
         q = self._q(q)
         u, _ = self.saturate(q_dot)
         out = unicycle_step(q[:3], u[0], u[1], Ts, self.method)
-        if self.pan_joint:
-            out = np.append(out, q[3] + u[2] * Ts)
+        if self.pan_joint:  # the joint's hard stops hold whatever the command
+            out = np.append(out, min(max(q[3] + u[2] * Ts, -self.pan_limit), self.pan_limit))
         return out
 
 

@@ -183,13 +183,19 @@ def robot_from_fields(rb: Fields) -> DiffDrive:
         rb.num("wheel_base", 0.3, positive=True),
         rb.num("wheel_speed_max", 20.0, positive=True),
     )
-    robot_limits: dict[str, float] = dict(
+    robot_limits: dict[str, Any] = dict(
         v_max=rb.num("v_max", 0.5, positive=True),
         omega_max=rb.num("omega_max", 1.5, positive=True),
         a_max=rb.num("a_max", 0.5, positive=True),
         ar_max=rb.num("ar_max", 0.5, positive=True),
         radius=rb.num("radius", 0.2, positive=True),
     )
+    if rb.bool("pan_joint", False):  # a pan joint under the camera (the visibility task turns it)
+        robot_limits.update(
+            pan_joint=True,
+            pan_rate_max=math.radians(rb.num("pan_rate_max_deg", 90.0, positive=True)),
+            pan_limit=math.radians(rb.num("pan_limit_deg", 60.0, positive=True, hi=180)),
+        )
     mt = rb.table_("mount", {})
     rig = CameraMount(
         tuple(mt.vec("xyz", 3, [0.1, 0.0, 0.3])),

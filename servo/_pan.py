@@ -29,7 +29,7 @@ from vservo.vision import Camera, inv_T, make_T, rot_z
 from ._features import point_interaction
 from ._laws import posture_command
 from ._robots import camera_jacobian
-from ._tasks import joint_limit_task, prioritized
+from ._tasks import pan_command
 
 __all__ = ["PAN_DEMO_TARGET", "PanRunResult", "simulate_pan_visibility"]
 
@@ -118,12 +118,8 @@ def simulate_pan_visibility(
             xy = P_c[:, :2] / P_c[:, 2:]
             Lp = point_interaction(xy[:, 0], xy[:, 1], P_c[:, 2])
             J2 = Lp[0::2].mean(axis=0) @ camera_jacobian(robot, q)  # d x_g / d q_dot, (3,)
-            J1 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
             xg = float(np.mean(xy[:, 0]))
-            u, _ = prioritized(J1, [v, w], J2[None, :], [-visibility_gain * (xg - xg_star)])
-            u = u + joint_limit_task([q[3]], -pan_limit, pan_limit, [2], 3, 0.1, joint_limit_gain)
-            # hard limit: never command the pan beyond its range
-            u[2] = min(max(u[2], (-pan_limit - q[3]) / dt), (pan_limit - q[3]) / dt)
+            u = pan_command([v, w], J2, -visibility_gain * (xg - xg_star), q[3], pan_limit, dt, joint_limit_gain)
         else:
             u = np.array([v, w])
         u, _ = robot.saturate(u)

@@ -47,6 +47,7 @@ __all__ = [
     "joint_limit_task",
     "wheel_speed_task",
     "visibility_task",
+    "pan_command",
 ]
 
 
@@ -249,3 +250,22 @@ def visibility_task(J_centre, centre, centre_star, index: int, M: int, gain: flo
     g = np.zeros(M)
     g[index] = -gain * (float(centre) - float(centre_star)) / J_c[index]
     return g
+
+
+def pan_command(base, J2, x2_dot, pan: float, pan_limit: float, dt: float, joint_limit_gain: float = 2.0) -> Vec:
+    r"""The command ``(v, omega, pan rate)`` (3,) of a robot with a pan joint: the base's command is
+    the main task, a pan task runs in its null space, and the pan stays within its range.
+
+    Main task ``J_1 = [I_2, 0]``, ``ẋ_1 = base``; the secondary task ``J_2`` (3,), ``ẋ_2`` (a
+    scalar: the centroid's rate, or the pan's own rate) through :func:`prioritized`, so the pan
+    rate compensates what the base does to ``x_2``. Then the pan's joint-limit avoidance
+    (:func:`joint_limit_task`, outer 10 % of ``[-pan_limit, pan_limit]``) and a hard clamp: the
+    pan rate never takes the joint past its limit within ``dt`` [s]. The base's entries are
+    ``base`` exactly (the secondary tasks act on the pan only).
+    """
+    J1 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    u, _ = prioritized(J1, base, np.asarray(J2, dtype=float).reshape(1, 3), [float(x2_dot)])
+    u = u + joint_limit_task([pan], -pan_limit, pan_limit, [2], 3, 0.1, joint_limit_gain)
+    u[2] = min(max(u[2], (-pan_limit - pan) / dt), (pan_limit - pan) / dt)
+    u[:2] = np.asarray(base, dtype=float).reshape(2)  # exactly the main task's (no round-off from the pinv)
+    return u

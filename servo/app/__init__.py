@@ -63,6 +63,14 @@ _EXPORTS = {
     "MATRIX": "_scenarios",
     "STARTS": "_scenarios",
     "XFAIL": "_scenarios",
+    "ROW_ROBOT": "_scenarios",
+    "ROW_STARTS": "_scenarios",
+    "row_robot": "_scenarios",
+    "row_starts": "_scenarios",
+    "HANDOFF_PAN_RAD": "_loop",
+    "PanTarget": "_loop",
+    "approach_pan_command": "_loop",
+    "STOP_PAN_RAD": "_pipeline",
     "read_log": "_runfolder",
     "RecordedWorld": "_world",
     "SimWorld": "_world",
@@ -81,8 +89,17 @@ if TYPE_CHECKING:
     from ._bag import RunBag
     from ._goal import Goal, GoalResult, load_goal, make_goal
     from ._live import LiveOptions, LiveResult, LiveWorld, run_live
-    from ._loop import HANDOFF_CRITERION, approach_phase, handoff, servo_phase
+    from ._loop import (
+        HANDOFF_CRITERION,
+        HANDOFF_PAN_RAD,
+        PanTarget,
+        approach_pan_command,
+        approach_phase,
+        handoff,
+        servo_phase,
+    )
     from ._pipeline import (
+        STOP_PAN_RAD,
         STOP_RULES,
         FeatureModel,
         Reference,
@@ -95,7 +112,7 @@ if TYPE_CHECKING:
     from ._replay import ReplayOptions, run_replay
     from ._results import ReplayResult, TeachResult
     from ._runfolder import read_log
-    from ._scenarios import ACCEPT, MATRIX, STARTS, XFAIL
+    from ._scenarios import ACCEPT, MATRIX, ROW_ROBOT, ROW_STARTS, STARTS, XFAIL, row_robot, row_starts
     from ._sweep import SweepResult, read_results, run_sweep, run_sweep_batch
     from ._sweep_report import wilson
     from ._sweep_spec import Param, SweepSpec, load_sweep_spec
@@ -117,6 +134,14 @@ __all__ = [
     "MATRIX",
     "STARTS",
     "XFAIL",
+    "ROW_ROBOT",
+    "ROW_STARTS",
+    "row_robot",
+    "row_starts",
+    "HANDOFF_PAN_RAD",
+    "PanTarget",
+    "approach_pan_command",
+    "STOP_PAN_RAD",
     "read_log",
     "HANDOFF_CRITERION",
     "STOP_RULES",

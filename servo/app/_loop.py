@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vservo.control import MPCTracker, SplinePath, path_between_poses, tracking_error, velocity_profile, wTr_of
-from vservo.vision import Frame, inv_T, wrap_angle
+from vservo.servo import camera_jacobian, pan_command, point_interaction
+from vservo.vision import Camera, Frame, inv_T, wrap_angle
 
 from ._pipeline import Reference, ServoConfig, StepResult, StepState, servo_step
 from ._world import World, _unicycle
@@ -32,10 +33,13 @@ __all__ = [
     "HANDOFF_CRITERION",
     "HANDOFF_HEADING_RAD",
     "HANDOFF_LATERAL_M",
+    "HANDOFF_PAN_RAD",
     "ApproachOutcome",
     "HandoffCheck",
     "Localizer",
+    "PanTarget",
     "PhaseOutcome",
+    "approach_pan_command",
     "approach_path",
     "approach_phase",
     "handoff",
@@ -58,6 +62,19 @@ REPLAN_AFTER_SEEN, REPLAN_MIN_BLIND, REPLAN_MIN_DIST, REPLAN_MAX = 8, 10, 0.25, 
 HANDOFF_LATERAL_M, HANDOFF_HEADING_RAD = 0.003, math.radians(0.6)
 #: the target must have been localized in this many consecutive frames to count as lined up
 HANDOFF_SEEN_FRAMES = 5
+#: pan robot: the handoff also waits for the pan within this of 0 [rad] (the servo phase brings it
+#: the rest of the way: 0.05 deg turns the image by 0.5 px, and the base, servoing that away
+#: while it drives the last 0.3 m, would end ~0.3 mm off the goal's line)
+HANDOFF_PAN_RAD = math.radians(0.05)
+HANDOFF_PAN_CRITERION = "; with a pan joint, the pan within 0.05 deg of 0"
+#: pan robot, approach: the visibility task re-centres the target's centroid at this rate [1/s]
+APPROACH_VISIBILITY_GAIN = 2.0
+#: ... and the pan comes back to 0 at APPROACH_PAN_RETURN_GAIN [1/s] where the target would be in
+#: view at pan 0: fully once every point would be APPROACH_RETURN_BORDER_PX[1] from the border,
+#: not at all below APPROACH_RETURN_BORDER_PX[0] (a linear blend between; the reference shows the
+#: dots ~150 px from the border, so the pan is back at 0 before the goal)
+APPROACH_PAN_RETURN_GAIN = 3.0
+APPROACH_RETURN_BORDER_PX = (40.0, 120.0)
 HANDOFF_CRITERION = (
     "past the pre-goal, and either lined up (estimated lateral error < 3 mm and heading error < 0.6 deg "
     "from the reference path, known target localized in the last 5 frames) or at the path's end; "
@@ -80,8 +97,14 @@ class HandoffCheck:
     status: str = ""
     margin: float = math.nan
     feature_error_px: float = math.nan
+    pan_rad: float | None = None  # pan robot: the pan angle checked
 
     def to_dict(self) -> dict:
+        if self.pan_rad is not None:
+            return {**self._dict(), "pan_rad": self.pan_rad, "criterion": HANDOFF_CRITERION + HANDOFF_PAN_CRITERION}
+        return self._dict()
+
+    def _dict(self) -> dict:
         return {
             "ready": self.ready,
             "past_pregoal": self.past_pregoal,
@@ -97,8 +120,11 @@ class HandoffCheck:
         }
 
 
-def handoff(k: int, k_pre: int, n_traj: int, seen: int, e_trk, step: Callable[[], StepResult]) -> HandoffCheck:
-    """THE handoff test (see :data:`HANDOFF_CRITERION`).
+def handoff(
+    k: int, k_pre: int, n_traj: int, seen: int, e_trk, step: Callable[[], StepResult], pan: float | None = None
+) -> HandoffCheck:
+    """THE handoff test (see :data:`HANDOFF_CRITERION`; with a pan joint, also
+    :data:`HANDOFF_PAN_CRITERION`).
 
     Parameters
     ----------
@@ -110,19 +136,23 @@ def handoff(k: int, k_pre: int, n_traj: int, seen: int, e_trk, step: Callable[[]
         Tracking error of the estimated pose against the reference (along, lateral, heading).
     step : callable
         Runs the servo step on the current frame (only called when the path conditions hold).
+    pan : float, optional
+        The pan joint's angle [rad] (a robot with a pan joint).
     """
     lateral, heading = float(e_trk[1]), float(e_trk[2])
     past = k >= k_pre
     lined_up = seen >= HANDOFF_SEEN_FRAMES and abs(lateral) < HANDOFF_LATERAL_M and abs(heading) < HANDOFF_HEADING_RAD
     at_end = k >= n_traj - 1
-    if not (past and (lined_up or at_end)):
-        return HandoffCheck(False, past, lined_up, at_end, lateral, heading, seen)
+    pan_f = None if pan is None else float(pan)
+    if not (past and (lined_up or at_end)) or (pan_f is not None and not abs(pan_f) < HANDOFF_PAN_RAD):
+        return HandoffCheck(False, past, lined_up, at_end, lateral, heading, seen, pan_rad=pan_f)
     res = step()
     # NaN margin: not defined for the law (posture PBVS) - only a known bad margin blocks
     ready = res.status == "ok" and not res.margin <= 0
     return HandoffCheck(
-        ready, past, lined_up, at_end, lateral, heading, seen, res.status, float(res.margin), res.feature_error_px
-    )
+        ready, past, lined_up, at_end, lateral, heading, seen, res.status, float(res.margin), res.feature_error_px,
+        pan_f,
+    )  # fmt: skip
 
 
 class Localizer:
@@ -136,12 +166,16 @@ class Localizer:
         self.locate = locate
         self.rTc = rTc
 
-    def correct(self, image, q_est: np.ndarray, wTr: Callable) -> tuple[np.ndarray, bool]:
-        """The complementary-filter update of ``q_est`` from one image: ``(q_est, localized)``."""
-        wTc_est, _, reproj = self.locate(image, wTr(q_est) @ self.rTc)
+    def correct(self, image, q_est: np.ndarray, wTr: Callable, rTc=None) -> tuple[np.ndarray, bool]:
+        """The complementary-filter update of ``q_est`` from one image: ``(q_est, localized)``.
+
+        ``rTc``: the mount at the current pan angle (a robot with a pan joint; default the fixed mount).
+        """
+        rTc = self.rTc if rTc is None else rTc
+        wTc_est, _, reproj = self.locate(image, wTr(q_est) @ rTc)
         if wTc_est is None or not reproj < LOCALIZATION_REPROJ_PX:
             return q_est, False
-        q_meas = np.array(planar_pose(wTc_est @ inv_T(self.rTc)))
+        q_meas = np.array(planar_pose(wTc_est @ inv_T(rTc)))
         d = q_meas - q_est
         d[2] = wrap_angle(d[2])
         # plausible (camera height as mounted) and consistent with odometry (gate)
@@ -180,6 +214,74 @@ def approach_path(q_start, pregoal, goal, step: float = 0.01):
         pts = np.vstack([pts, line])
     keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-6])
     return SplinePath(pts[keep])
+
+
+@dataclass(frozen=True, eq=False)
+class PanTarget:
+    """What the approach's visibility task keeps in view (a robot with a pan joint).
+
+    Attributes
+    ----------
+    points_w : ndarray, (N, 3)
+        The reference features' 3D points in the world [m].
+    x_star : float
+        Their centroid's normalized image x in the reference image (taken with the pan at 0).
+    camera : Camera
+    """
+
+    points_w: np.ndarray
+    x_star: float
+    camera: Camera
+
+
+def approach_pan_command(target: PanTarget, robot, q_est, pan: float, base, returning: bool, dt: float) -> np.ndarray:
+    r"""The approach's command ``(v, omega, pan rate)`` for a robot with a pan joint.
+
+    The base's command ``base`` (the MPC's) is the main task; in its null space
+    (:func:`vservo.servo.pan_command`) the pan keeps the target centred (the visibility task:
+    the centroid of the target's points, projected at the estimated pose ``q_est`` and the pan
+    angle, at its reference value, with the base's effect on it compensated) or comes back to 0
+    (``APPROACH_PAN_RETURN_GAIN``): back to 0 where the target would be in view at pan 0 (the
+    blend of :data:`APPROACH_RETURN_BORDER_PX`), and always with ``returning`` (past the pre-goal).
+    """
+    ret = pan_command(base, [0.0, 0.0, 1.0], -APPROACH_PAN_RETURN_GAIN * pan, pan, robot.pan_limit, dt)
+    if returning:
+        return ret
+    cam = target.camera
+    wTc0 = robot.mount.wTc(q_est, 0.0)
+    P0 = (target.points_w - wTc0[:3, 3]) @ wTc0[:3, :3]
+    w_ret = 0.0
+    if np.all(P0[:, 2] > 1e-3):
+        uv, _ = cam.project(P0)
+        b0 = float(np.min(np.minimum.reduce([uv[:, 0], cam.width - 1 - uv[:, 0], uv[:, 1], cam.height - 1 - uv[:, 1]])))
+        lo, hi = APPROACH_RETURN_BORDER_PX
+        w_ret = min(max((b0 - lo) / (hi - lo), 0.0), 1.0)
+    if w_ret >= 1.0:
+        return ret
+    wTc = robot.mount.wTc(q_est, pan)
+    P_c = (target.points_w - wTc[:3, 3]) @ wTc[:3, :3]
+    if not np.all(P_c[:, 2] > 1e-3):
+        return ret
+    xy = P_c[:, :2] / P_c[:, 2:]
+    L = point_interaction(xy[:, 0], xy[:, 1], P_c[:, 2])
+    J2 = L[0::2].mean(axis=0) @ camera_jacobian(robot, (0.0, 0.0, 0.0, pan))  # d x_g / d q_dot, (3,)
+    if abs(J2[2]) < 1e-9:
+        return ret
+    rate = -APPROACH_VISIBILITY_GAIN * (float(np.mean(xy[:, 0])) - target.x_star)
+    vis = pan_command(base, J2, rate, pan, robot.pan_limit, dt)
+    return (1.0 - w_ret) * vis + w_ret * ret  # the base entries are ``base`` in both
+
+
+def _pan_world(world, robot) -> bool:
+    """True for a robot with a pan joint (the world must read the joint back); refuses a world that cannot."""
+    if not robot.pan_joint:
+        return False
+    if not callable(getattr(world, "pan_angle", None)):
+        raise ValueError(
+            f"robot: has a pan joint, but this world ({type(world).__name__}) cannot turn it or read its angle "
+            "(the simulation can; recordings and the live command sink carry (v, omega) only)"
+        )
+    return True
 
 
 @dataclass(eq=False)
@@ -221,13 +323,19 @@ def approach_phase(
     standoff: float,
     max_handoff_wait: int,
     record: Callable,
+    pan_target: PanTarget | None = None,
 ) -> tuple[ApproachOutcome, np.ndarray]:
     """Drive to the pre-goal on the planned, profiled path; returns ``(outcome, q_est)``.
 
     ``record(frame, v, omega, q_est, result or None, saturation, ref_xy, localized)`` is called
-    once per step (before the command is sent).
+    once per step (before the command is sent; with a pan joint also ``pan_rate=``). A robot with
+    a pan joint needs ``pan_target`` (:func:`approach_pan_command`: the pan keeps the target in
+    view, and is back at 0 for the handoff).
     """
     dt = world.dt
+    with_pan = _pan_world(world, robot)
+    if with_pan and pan_target is None:
+        raise ValueError("approach: a robot with a pan joint needs the target to keep in view (pan_target)")
     t0 = world.clock()
 
     def plan(q_from, v_start):
@@ -261,7 +369,9 @@ def approach_phase(
         if frame is None or frame.image is None:  # a live camera stalled, ended or gave garbage
             out.stop_rule, out.reason = "lost", "no frame from the camera"
             break
-        q_est, localized = localizer.correct(frame.image, q_est, wTr_of)
+        pan = world.pan_angle() if with_pan else None  # type: ignore[attr-defined]
+        rTc_now = robot.mount.rTc_at(pan) if pan is not None else None
+        q_est, localized = localizer.correct(frame.image, q_est, wTr_of, rTc_now)
         seen, unseen = (seen + 1, unseen) if localized else (0, unseen + 1)
         # re-acquired the target after flying blind on odometry: replan from the corrected pose
         if (
@@ -282,12 +392,12 @@ def approach_phase(
         e_trk = tracking_error(q_est, (traj.x[kk], traj.y[kk], traj.phi[kk]))
         res_box: list[StepResult] = []
 
-        def step_now(fr=frame, box=res_box):
-            res, _ = servo_step(fr.image, fr.t, reference, cfg, StepState())
+        def step_now(fr=frame, box=res_box, pan=pan):
+            res, _ = servo_step(fr.image, fr.t, reference, cfg, StepState(), pan=pan)
             box.append(res)
             return res
 
-        check = handoff(k, k_pre, n_traj, seen, e_trk, step_now)
+        check = handoff(k, k_pre, n_traj, seen, e_trk, step_now, pan)
         res = res_box[0] if res_box else None
         waited += check.at_path_end and check.past_pregoal and (check.lined_up or check.at_path_end)
         if check.ready:
@@ -302,11 +412,22 @@ def approach_phase(
             break
         if k < n_traj - 1:
             v, w = tracker.command(kk, q_est)
-            (v, w), scale = robot.saturate([v, w])
+            if pan is None:  # (a pan robot's command is saturated with its pan rate, below)
+                (v, w), scale = robot.saturate([v, w])
+            else:
+                scale = 1.0
         else:  # the profile is done: wait (standing) for the handoff criterion
             v, w, scale = 0.0, 0.0, 1.0
-        record(frame, v, w, q_est, res, scale, (traj.x[kk], traj.y[kk]), localized)
-        world.send(v, w)
+        if pan is not None:
+            assert pan_target is not None
+            u = approach_pan_command(pan_target, robot, q_est, pan, [v, w], k >= k_pre, dt)
+            u, scale = robot.saturate(u)  # the one rule: a pan rate above its limit slows the base too
+            v, w = float(u[0]), float(u[1])
+            record(frame, v, w, q_est, res, scale, (traj.x[kk], traj.y[kk]), localized, pan_rate=float(u[2]))
+            world.send(v, w, float(u[2]))
+        else:
+            record(frame, v, w, q_est, res, scale, (traj.x[kk], traj.y[kk]), localized)
+            world.send(v, w)
         q_est = _integrate_odometry(world, q_est, v, w)
         steps += 1
         k += 1
@@ -343,6 +464,7 @@ def servo_phase(
     raised by the step mark that frame ``lost`` (replay) instead of ending the run.
     """
     camera = world.camera
+    with_pan = _pan_world(world, cfg.robot)
     t0 = world.clock() if first is None else first.t
     out = PhaseOutcome("servo", stop_rule="timeout", reason="time-out")
     state = StepState()
@@ -364,7 +486,11 @@ def servo_phase(
             frame = None
             continue
         try:
-            res, new_state = servo_step(img, frame.t, reference, cfg, state, camera)
+            if with_pan:
+                pan = world.pan_angle()  # type: ignore[attr-defined]
+                res, new_state = servo_step(img, frame.t, reference, cfg, state, camera, pan=pan)
+            else:
+                res, new_state = servo_step(img, frame.t, reference, cfg, state, camera)
         except tolerate_errors as exc:
             s = str(exc).strip()
             record(frame, "lost", None, f"servo step failed: {type(exc).__name__}: {s.splitlines()[0] if s else ''}")
@@ -379,7 +505,10 @@ def servo_phase(
         if until_stop_rule and res.status == "stop":
             out.stop_rule, out.reason = "lost", "safe stop: features lost beyond the hold policy"
             break
-        world.send(res.v, res.omega)
+        if with_pan:
+            world.send(res.v, res.omega, res.pan_rate)
+        else:
+            world.send(res.v, res.omega)
         if q_est is not None:  # dead reckoning goes on (logged as the estimate)
             q_est[:] = _integrate_odometry(world, q_est, res.v, res.omega)
         frame = None

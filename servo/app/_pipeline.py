@@ -26,6 +26,19 @@ RMS feature error below ``stop_px`` for ``settle_steps`` steps in a row with eve
 below ``stop_px`` as a sanity bound); ``settled`` — IBVS/2½D only: the command has died out
 (``|v| < still_v``, ``|omega| < still_omega``) with the error below ``settle_px``, for
 ``settle_steps`` steps (a 2-DOF robot cannot remove every image error: a local minimum).
+
+A robot with a pan joint (``cfg.robot.pan_joint``; the step is then given the joint's angle,
+``pan`` [rad]): the camera Jacobian has three columns, ``cJq = cVr rJq`` at the pan angle and the
+pan rate's twist. The main task is the base's: the kind's law on the base columns (so the image
+error is servoed by the wheels exactly as on a 2-DOF robot with the camera at that pan angle).
+The pan's tasks run in its null space (:func:`vservo.servo.pan_command`: ``J_1 = [I_2, 0]``, the
+base command is left as it is): the pan is brought back to 0 (``PAN_RETURN_GAIN``), and when a
+feature comes within ``PAN_VISIBILITY_BORDER_PX`` of the border the visibility task turns it to
+bring the features' centroid back to its reference position; joint-limit avoidance and a hard
+clamp keep it in its range. Why back to 0: the reference image is taken with the pan at 0, and
+an image (the camera's pose) fixes the robot's pose only together with the pan angle (camera
+heading = phi + pan); the stop rules of a pan robot also require ``|pan| < STOP_PAN_RAD``, so
+the final robot pose is the goal's.
 """
 
 from __future__ import annotations
@@ -38,7 +51,7 @@ import cv2
 import numpy as np
 
 from vservo.control import CameraMount, DiffDrive
-from vservo.servo import L_CHOICES, AdaptiveGain, ServoError, camera_jacobian
+from vservo.servo import L_CHOICES, AdaptiveGain, ServoError, camera_jacobian, pan_command, visibility_task
 from vservo.servo.kinds import (
     KINDS,
     SCHEMES,
@@ -63,6 +76,18 @@ __all__ = [
     "build_reference",
     "servo_step",
 ]
+
+#: pan robot: rate [1/s] at which the servo step brings the pan back to 0 (its time constant,
+#: 0.5 s, is shorter than the servo phase's ~2-5 s, so the pan is back before the image error is)
+PAN_RETURN_GAIN = 2.0
+#: pan robot: the visibility task of the servo step acts once a feature is within this of the
+#: border [px] (fully at the border; the border weighting starts at 15 px, this earlier)
+PAN_VISIBILITY_BORDER_PX = 60.0
+#: ... and then re-centres the features' centroid at this rate [1/s]
+PAN_VISIBILITY_GAIN = 2.0
+#: pan robot: the stop rules also need the pan within this of 0 [rad] (0.01 deg turns the image by
+#: 0.1 px; a pan left at 0.05 deg had the run settle at 0.6 px)
+STOP_PAN_RAD = math.radians(0.01)
 
 #: what can end a run (``stop_rule`` in summary.json and the log; shared/CLI.md)
 STOP_RULES = ("feature_threshold", "settled", "pose_threshold", "timeout", "lost", "interrupted")
@@ -136,6 +161,11 @@ class ServoConfig:
             raise ValueError(f"stop_px: expected > 0 px, got {self.stop_px!r}")
         if not isinstance(self.robot, DiffDrive):
             raise ValueError(f"robot: expected a vservo.control.DiffDrive, got {type(self.robot).__name__}")
+        if self.robot.pan_joint and self.scheme != "ibvs":
+            raise ValueError(
+                f"robot: a pan joint works with scheme 'ibvs' only (the pose laws of {self.scheme!r} take the "
+                "camera mount at pan 0), got scheme {self.scheme!r}"
+            )
 
     @classmethod
     def defaults_for(cls, scheme: str = "ibvs", features: str = "dots", **kw) -> ServoConfig:
@@ -166,6 +196,8 @@ class ServoConfig:
             "omega_max": rb.omega_max,
             "mount": rb.mount.to_dict(),
         }
+        if rb.pan_joint:  # written only for a pan robot: a 2-DOF robot's config is as before
+            d["robot"].update(pan_joint=True, pan_rate_max=rb.pan_rate_max, pan_limit=rb.pan_limit)
         return d
 
     @classmethod
@@ -183,9 +215,19 @@ class ServoConfig:
             if "robot" in d:
                 rb = dict(d["robot"])
                 keys = {"wheel_radius", "wheel_base", "wheel_speed_max", "v_max", "omega_max", "mount"}
+                keys |= {"pan_joint", "pan_rate_max", "pan_limit"}
                 bad = sorted(set(rb) - keys)
                 if bad:
                     raise ValueError(f"[servo.robot].{bad[0]}: unknown key")
+                pan: dict = {}
+                if rb.get("pan_joint", False):
+                    if rb["pan_joint"] is not True:
+                        raise ValueError(f"[servo.robot].pan_joint: expected true or false, got {rb['pan_joint']!r}")
+                    pan = dict(
+                        pan_joint=True,
+                        pan_rate_max=float(rb.get("pan_rate_max", 1.0)),
+                        pan_limit=float(rb.get("pan_limit", math.pi / 2)),
+                    )
                 d["robot"] = DiffDrive(
                     r=float(rb.get("wheel_radius", 0.05)),
                     b=float(rb.get("wheel_base", 0.3)),
@@ -193,6 +235,7 @@ class ServoConfig:
                     v_max=float(rb.get("v_max", 0.5)),
                     omega_max=float(rb.get("omega_max", 1.5)),
                     mount=CameraMount.from_dict(rb.get("mount", {})),
+                    **pan,
                 )
             return cls(**d)
         except (TypeError, ValueError) as exc:
@@ -238,6 +281,7 @@ class StepResult:
     saturation: float = 1.0
     stop_rule: str = ""
     pose_error: tuple | None = None  # PBVS: estimated robot pose error (x, y, phi) [m, m, rad]
+    pan_rate: float = 0.0  # pan robot: the pan joint's command [rad/s] (0 without a pan joint)
 
 
 # --------------------------------------------------------------------------- reference
@@ -303,10 +347,25 @@ def build_reference(
 
 # --------------------------------------------------------------------------- the step
 def servo_step(
-    image, t: float, reference: Reference, cfg: ServoConfig, state: StepState, camera: Camera | None = None
+    image,
+    t: float,
+    reference: Reference,
+    cfg: ServoConfig,
+    state: StepState,
+    camera: Camera | None = None,
+    pan: float | None = None,
 ) -> tuple[StepResult, StepState]:
-    """One control step from one image. Pure in (image, t, reference, cfg, state)."""
+    """One control step from one image. Pure in (image, t, reference, cfg, state[, pan]).
+
+    ``pan``: the pan joint's angle [rad], needed (only) when ``cfg.robot`` has a pan joint.
+    """
     camera = camera or reference.camera
+    if cfg.robot.pan_joint:
+        if pan is None:
+            raise ValueError("servo step: the robot has a pan joint, and the step needs its angle (pan)")
+        pan = float(pan)
+    else:
+        pan = None
     kind, scheme = KINDS[cfg.features], SCHEMES[cfg.scheme]
     # OpenCV's RANSAC draws from a process-wide RNG: reseed it so that a frame's result cannot
     # depend on what ran before (teach and replay call it in different orders).
@@ -316,13 +375,18 @@ def servo_step(
     K = len(meas)
     pred = predict_uv(ref, meas if meas.n_valid else state.previous)
     n_valid = meas.n_valid
-    cJq = camera_jacobian(cfg.robot)
+    if pan is None:
+        cJq = cJq_all = camera_jacobian(cfg.robot)
+    else:  # (6, 3) at the pan angle; the law servos the base's columns (the main task)
+        cJq_all = camera_jacobian(cfg.robot, (0.0, 0.0, 0.0, pan))
+        cJq = cJq_all[:, :2]
     err_px = meas.error_px(ref)
     assert cfg.min_features is not None and cfg.border_px is not None and cfg.stop_px is not None
     min_needed = max(min(cfg.min_features, K), scheme.min_features)
 
     def result(status, q, *, margin=math.nan, norm=math.nan, cTt=None, stop_rule="", mode="", scale=1.0, pose=None):
         v, w = float(q[0]), float(q[1])
+        q_all = np.array([v, w]) if pan is None else np.array([v, w, float(q[2])])
         return StepResult(
             k=state.k,
             t=t,
@@ -331,7 +395,7 @@ def servo_step(
             predicted_uv_px=pred,
             v=v,
             omega=w,
-            twist=cJq @ np.array([v, w]),
+            twist=cJq_all @ q_all,
             feature_error_px=err_px,
             error_norm=norm,
             margin=margin,
@@ -342,12 +406,13 @@ def servo_step(
             saturation=scale,
             stop_rule=stop_rule,
             pose_error=pose,
+            pan_rate=0.0 if pan is None else float(q[2]),
         )
 
     def hold():
         lost = state.lost_steps + 1
         status = "lost" if lost <= cfg.hold_steps else "stop"
-        return result(status, np.zeros(2)), replace(state, k=state.k + 1, lost_steps=lost, settled=0)
+        return result(status, np.zeros(cfg.robot.dof)), replace(state, k=state.k + 1, lost_steps=lost, settled=0)
 
     if n_valid < min_needed:
         return hold()
@@ -364,12 +429,16 @@ def servo_step(
     if step is None:
         return hold()
     q = np.asarray(step.q_dot, float)
+    if pan is not None:  # the pan's tasks in the null space of the base's
+        q = _pan_command(q, pan, meas, ref, valid, camera, cJq_all, cfg)
     frac = kind.ok_fraction(int(valid.sum()), int(ref.valid.sum()))
     status = "ok" if frac >= 1.0 else "partial"
     if status == "partial":
         q = q * frac  # slow down while features are missing
     q, scale = cfg.robot.saturate(q)
     rule = _stop_test(cfg, scheme.needs_pose, err_px, q, ls.pose_error)
+    if pan is not None and not abs(pan) < STOP_PAN_RAD:  # the robot's pose is the goal's at pan 0 only
+        rule = ""
     settled = state.settled + 1 if (status == "ok" and rule) else 0
     stop_rule = rule if settled >= cfg.settle_steps else ""
     new_state = StepState(state.k + 1, meas, 0, settled, state.q_dot0 if state.q_dot0 is not None else q, cTt)
@@ -385,6 +454,29 @@ def servo_step(
         pose=ls.pose_error,
     )
     return res, new_state
+
+
+def _pan_command(q_base, pan: float, meas, ref, valid, camera: Camera, cJq, cfg: ServoConfig) -> np.ndarray:
+    """``(v, omega, pan rate)``: the base's command as the law gave it, the pan brought back to 0
+    and, near the border, re-centring the features (see the module docstring)."""
+    rate = -PAN_RETURN_GAIN * pan
+    uv = meas.uv_px[valid]
+    if len(uv):
+        border = float(
+            np.min(np.minimum.reduce([uv[:, 0], camera.width - 1 - uv[:, 0], uv[:, 1], camera.height - 1 - uv[:, 1]]))
+        )
+        w = min(max((PAN_VISIBILITY_BORDER_PX - border) / PAN_VISIBILITY_BORDER_PX, 0.0), 1.0)
+        if w > 0.0:
+            xy = camera.pixel_to_normalized(uv)
+            xy_star = camera.pixel_to_normalized(ref.uv_px[valid])
+            x, y = xy[:, 0], xy[:, 1]
+            # d x_g / d(pan rate): the rotational part of the points' x rows (no depth needed)
+            j_pan = float(np.mean(np.column_stack([x * y, -(1.0 + x * x), y]) @ cJq[3:, 2]))
+            if abs(j_pan) > 1e-9:
+                g = visibility_task([0.0, 0.0, j_pan], np.mean(x), np.mean(xy_star[:, 0]), 2, 3, PAN_VISIBILITY_GAIN)
+                rate = (1.0 - w) * rate + w * float(g[2])
+    rb = cfg.robot
+    return pan_command(q_base, [0.0, 0.0, 1.0], rate, pan, rb.pan_limit, cfg.dt)
 
 
 def _stop_test(cfg: ServoConfig, needs_pose: bool, err_px: float, q, pose_error) -> str:

@@ -57,12 +57,18 @@ class TeachResult:
     plot_error: str | None = None
     #: the last command sent to the robot (v, omega); (0, 0) after an interrupt or a collision
     final_command: tuple = ()
+    #: the smallest distance [px] of the reference features' 3D points, projected at the true
+    #: camera pose, to the image border over the run (< 0: one left the image; NaN: no points)
+    min_border_px: float = math.nan
+    #: a robot with a pan joint: ``final_rad``, ``max_abs_rad``, ``limit_rad``, ``rate_max_rad_s``
+    pan: dict | None = None
 
     def to_dict(self) -> dict:
         """The JSON object (summary.json, ``vservo teach --json``)."""
         d = {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
-        if d["plot_error"] is None:
-            del d["plot_error"]
+        for k in ("plot_error", "pan"):
+            if d[k] is None:
+                del d[k]
         return d
 
 

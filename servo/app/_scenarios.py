@@ -6,6 +6,9 @@ the table in the README. Starts are (x [m], y [m], phi [deg]).
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 STARTS = {
     "default": [(0.2, 0.8, -15.0), (0.3, -0.7, 20.0), (0.7, 0.2, 0.0)],
     "tags": [(0.3, -0.7, 20.0), (0.3, 0.6, -20.0), (0.6, 0.0, 0.0)],
@@ -26,7 +29,33 @@ MATRIX = [
     ("ibvs-ellipse", "default", "ibvs", "ellipse"),
     ("ibvs-segments", "default", "ibvs", "segments"),
     ("ibvs-luminance", "poster", "ibvs", "luminance"),
+    ("ibvs-dots-pan", "default", "ibvs", "dots"),
 ]
+
+#: a row's robot when it is not its scene's: the fields changed on the scene's robot. The pan row:
+#: a pan joint under the camera, ±60° (the bearing of the target from the starts below reaches
+#: 33-54°), 90°/s
+ROW_ROBOT: dict[str, dict] = {
+    "ibvs-dots-pan": {"pan_joint": True, "pan_limit": math.radians(60.0), "pan_rate_max": math.radians(90.0)},
+}
+
+#: a row's starts when they are not its scene's. The pan row: starts whose approach path turns
+#: the fixed camera away from the dots (they leave the image for 27-64 steps of the base-only
+#: run; ``tests/app/test_teach.py`` checks it)
+ROW_STARTS: dict[str, list[tuple[float, float, float]]] = {
+    "ibvs-dots-pan": [(0.2, 0.8, -15.0), (0.5, 1.0, -15.0), (0.8, -1.0, 15.0)],
+}
+
+
+def row_starts(name: str, scene: str) -> list[tuple[float, float, float]]:
+    """The three starts of a row (x [m], y [m], phi [deg])."""
+    return ROW_STARTS.get(name, STARTS[scene])
+
+
+def row_robot(name: str, scene):
+    """The robot of a row on ``scene`` (a :class:`vservo.scenes.Scene`): the scene's, or as ``ROW_ROBOT`` says."""
+    return replace(scene.robot, **ROW_ROBOT.get(name, {}))
+
 
 #: The acceptance limits of each row: final position [m] and heading [deg] errors against the true
 #: goal, and the final feature error [px] per stop rule that may end the row's runs. Every pixel
@@ -77,6 +106,13 @@ ACCEPT = {
         "position_m": 0.01,
         "heading_deg": 0.5,
         "feature_px": {"feature_threshold": 0.295, "settled": 0.9},
+    },
+    # dots with the pan keeping them in view on the approach, back at 0 for the handoff: as the
+    # dots row (the 2-DOF servo phase), the pan within 0.01 deg of 0 at the stop
+    "ibvs-dots-pan": {
+        "position_m": 0.005,
+        "heading_deg": 0.5,
+        "feature_px": {"feature_threshold": 0.27, "settled": 0.8},
     },
 }
 

@@ -28,6 +28,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from vservo.control import DiffDrive
 from vservo.scenes import Dots, Poster, Scene, Tag, TargetSet, render
 from vservo.servo.kinds import KINDS, FeatureModel, Reference, get_kind, get_scheme
 from vservo.vision import (
@@ -42,7 +43,7 @@ from vservo.vision import (
 )
 
 from ._draw import annotate, fmt_cmd
-from ._loop import Localizer, approach_phase, planar_pose, servo_phase
+from ._loop import Localizer, PanTarget, approach_phase, planar_pose, servo_phase
 from ._pipeline import ServoConfig, build_reference
 from ._results import TeachResult
 from ._runfolder import CsvLog, RunFolder, VideoOut
@@ -114,6 +115,8 @@ class TeachOptions:
     progress: bool = False
     servo_overrides: dict = field(default_factory=dict)
     bag: bool = False  # with ``out``: the run as an MCAP ROS 2 bag, run.mcap (:mod:`._bag`)
+    #: the robot (default the scene's): e.g. the scene's robot with a pan joint under its camera
+    robot: DiffDrive | None = None
 
 
 def default_features(scene: Scene | TargetSet) -> str:
@@ -272,18 +275,21 @@ def reference_from_targets(
 
 
 # --------------------------------------------------------------------------- the run
-def servo_config_for(scene: Scene, scheme: str, features: str, dt: float, overrides: dict | None = None) -> ServoConfig:
-    """The servo configuration of a teach run: the scene's robot and camera mount."""
-    return ServoConfig.defaults_for(scheme, features, dt=dt, robot=scene.robot, **(overrides or {}))
+def servo_config_for(
+    scene: Scene, scheme: str, features: str, dt: float, overrides: dict | None = None, robot: DiffDrive | None = None
+) -> ServoConfig:
+    """The servo configuration of a teach run: the scene's robot and camera mount (or ``robot``)."""
+    rb = scene.robot if robot is None else robot
+    return ServoConfig.defaults_for(scheme, features, dt=dt, robot=rb, **(overrides or {}))
 
 
 class _Outputs:
     """The run folder's writers, or nothing at all (no ``out``)."""
 
-    def __init__(self, opt: TeachOptions, dt: float):
+    def __init__(self, opt: TeachOptions, dt: float, pan: bool = False):
         self.run = RunFolder(opt.out) if opt.out is not None else None
         run = self.run
-        self.log = CsvLog(run.file("log.csv", "log") if run else None, LOG_COLUMNS)
+        self.log = CsvLog(run.file("log.csv", "log") if run else None, LOG_COLUMNS + (PAN_LOG_COLUMNS if pan else []))
         self.flog = CsvLog(run.file("features.csv", "features_log") if run else None, FEATURE_LOG_COLUMNS)
         self.video = VideoOut(run.file("video.mp4", "video"), 1.0 / dt) if (run and opt.video) else None
         self.bag = None
@@ -315,6 +321,70 @@ class _Outputs:
 
 
 FEATURE_LOG_COLUMNS = ["step", "t", "id", "u", "v", "valid", "u_ref", "v_ref"]
+#: a robot with a pan joint also logs the joint's angle [rad] and its command [rad/s]
+PAN_LOG_COLUMNS = ["pan", "pan_rate"]
+
+
+def _reference_points_w(reference: Reference, wTcd) -> np.ndarray | None:
+    """The reference features' 3D points in the world (N, 3) [m] (finite rows), or None (no points)."""
+    m = reference.model
+    if m.points_t is None or m.cdTt is None:
+        return None
+    wTt = np.asarray(wTcd, float) @ m.cdTt
+    P = np.asarray(m.points_t, float) @ wTt[:3, :3].T + wTt[:3, 3]
+    P = P[np.isfinite(P).all(axis=1)]
+    return P if len(P) else None
+
+
+def _pan_target(robot: DiffDrive, features: str, points_w, wTcd, camera: Camera) -> PanTarget | None:
+    """The approach's visibility target of a pan robot (None without a pan joint); refuses kinds
+    without 3D points (the task keeps the target's points in view)."""
+    if not robot.pan_joint:
+        return None
+    if points_w is None:
+        raise ValueError(
+            f"robot: a pan joint needs features with 3D points to keep in view (dots, tags, keypoints, ...); "
+            f"features {features!r} have none"
+        )
+    cdTw = inv_T(wTcd)
+    P_cd = points_w @ cdTw[:3, :3].T + cdTw[:3, 3]
+    return PanTarget(points_w, float(np.mean(P_cd[:, 0] / P_cd[:, 2])), camera)
+
+
+class _BorderWatch:
+    """The smallest distance [px] of the reference features' points (projected at the true camera
+    pose) to the image border over a run (negative: a point left the image; minus the image width:
+    behind the camera), and the pan's extremes."""
+
+    def __init__(self, points_w, camera: Camera, world: SimWorld):
+        self.P, self.camera, self.world = points_w, camera, world
+        self.min_px = math.nan
+        self.max_abs_pan = 0.0
+
+    def see(self) -> None:
+        self.max_abs_pan = max(self.max_abs_pan, abs(self.world.pan))
+        if self.P is None:
+            return
+        wTc = self.world.wTc()
+        P_c = (self.P - wTc[:3, 3]) @ wTc[:3, :3]
+        if not np.all(P_c[:, 2] > 1e-9):  # behind the camera: as far out as an image width
+            b = -float(self.camera.width)
+        else:
+            uv, _ = self.camera.project(P_c)
+            cam = self.camera
+            b = float(
+                np.min(np.minimum.reduce([uv[:, 0], cam.width - 1 - uv[:, 0], uv[:, 1], cam.height - 1 - uv[:, 1]]))
+            )
+        self.min_px = b if not self.min_px <= b else self.min_px
+
+    def pan_summary(self) -> dict:
+        rb = self.world.robot
+        return {
+            "final_rad": float(self.world.pan),
+            "max_abs_rad": float(max(self.max_abs_pan, abs(self.world.pan))),
+            "limit_rad": float(rb.pan_limit),
+            "rate_max_rad_s": float(rb.pan_rate_max),
+        }
 
 
 def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
@@ -334,12 +404,13 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
     start = tuple(opt.start) if opt.start is not None else scene.start
     scene.check_pose(start, "--start")
     features = opt.features or default_features(scene)
-    cfg = servo_config_for(scene, opt.scheme, features, opt.dt, opt.servo_overrides)
+    robot = scene.robot if opt.robot is None else opt.robot
+    cfg = servo_config_for(scene, opt.scheme, features, opt.dt, opt.servo_overrides, robot)
     rng = np.random.default_rng(opt.seed)
 
     # ---------------------------------------------------------------- reference
     if opt.reference_image is None:
-        ref_rgb = render(scene, scene.rig.wTc(scene.goal), camera).rgb
+        ref_rgb = render(scene, robot.mount.wTc(scene.goal), camera).rgb  # the pan (if any) at 0
         goal_true = scene.goal
     else:
         ref_rgb = opt.reference_image
@@ -350,12 +421,14 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
             )
         goal_true = None
     reference, wTcd, how = reference_from_scene(ref_rgb, camera, scene, cfg)
-    rTc = scene.rig.rTc
+    points_w = _reference_points_w(reference, wTcd)
+    pan_target = _pan_target(robot, features, points_w, wTcd, camera)
+    rTc = robot.mount.rTc
     goal = planar_pose(wTcd @ inv_T(rTc))
     pregoal = (goal[0] - opt.standoff * math.cos(goal[2]), goal[1] - opt.standoff * math.sin(goal[2]), goal[2])
     gt = goal_true or goal
 
-    outs = _Outputs(opt, opt.dt)
+    outs = _Outputs(opt, opt.dt, robot.pan_joint)
     run = outs.run
     if run is not None:
         cv2.imwrite(str(run.file("reference.png", "reference")), cv2.cvtColor(ref_rgb, cv2.COLOR_RGB2BGR))
@@ -393,7 +466,9 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
         run.write_summary({**head, "status": "running", "converged": False, "stop_rule": "", "steps": 0})
 
     # the module's ``render`` looked up now: what renders the reference renders every frame
-    world = SimWorld(scene, start, opt.dt, opt.odometry_noise, rng, render=render)
+    world = SimWorld(scene, start, opt.dt, opt.odometry_noise, rng, render=render, robot=robot)
+    # the reference features' distance to the image border along the run, from the true pose
+    border = _BorderWatch(points_w, camera, world)
     q_est = np.array(start, float)
     bar = tqdm(
         total=None,
@@ -407,9 +482,13 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
     localizer = Localizer(lambda img, pred: estimate_camera_pose(img, camera, scene, matchers, pred), rTc)
     step_no = [0]
 
-    def record_approach(frame, v, w, q_e, res, scale, ref_xy, localized):
+    def record_approach(frame, v, w, q_e, res, scale, ref_xy, localized, pan_rate=None):
         guard.check()  # a signal whose exception was lost (a destructor, a C callback) ends the run here
-        _log_row(outs.log, step_no[0], frame.t, "approach", world.q, q_e, v, w, res, scale, *ref_xy, localized)
+        border.see()
+        _log_row(
+            outs.log, step_no[0], frame.t, "approach", world.q, q_e, v, w, res, scale, *ref_xy, localized,
+            _pan_cols(world, pan_rate),
+        )  # fmt: skip
         outs.to_bag(frame, "approach", res.status if res is not None else "", v, w, world.q)
         if outs.video is not None:
             bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
@@ -442,9 +521,10 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
                 for i, fid in enumerate(m.ids[:200])
             ]
         )
+        border.see()
         _log_row(
             outs.log, step_no[0], frame.t, "servo", world.q, servo_q_est, res.v, res.omega, res, res.saturation,
-            math.nan, math.nan, False,
+            math.nan, math.nan, False, _pan_cols(world, res.pan_rate if res is not None else 0.0),
         )  # fmt: skip
         outs.to_bag(frame, "servo", res.status, res.v, res.omega, world.q)
         if outs.video is not None:
@@ -480,8 +560,8 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
             check_goal(scene, goal, "goal estimated from the reference")
             check_goal(scene, pregoal, f"pre-goal ({opt.standoff:g} m behind the goal)")
             approach, q_est = approach_phase(
-                world, scene.robot, localizer, reference, cfg, q_est, goal, pregoal, opt.standoff,
-                opt.max_handoff_wait, record_approach,
+                world, robot, localizer, reference, cfg, q_est, goal, pregoal, opt.standoff,
+                opt.max_handoff_wait, record_approach, pan_target,
             )  # fmt: skip
             planned = approach.planned
             phases.append(approach.to_dict())
@@ -518,7 +598,7 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
                 q_e = servo_q_est if servo_start[0] else q_est
                 _log_row(
                     outs.log, step_no[0], world.clock(), "stop", world.q, q_e, 0.0, 0.0, None, 1.0, math.nan,
-                    math.nan, False,
+                    math.nan, False, _pan_cols(world, 0.0),
                 )  # fmt: skip
                 world.send(0.0, 0.0)
             bar.close()
@@ -547,6 +627,8 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
                 path_length_m=approach.path_length_m if approach is not None else math.nan,
                 wall_time_s=time.perf_counter() - t_start,
                 final_command=final_command or (),
+                min_border_px=border.min_px,
+                pan=border.pan_summary() if robot.pan_joint else None,
                 **head,
             )
             if run is None:
@@ -567,9 +649,17 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
 CONVERGED_RULES = ("feature_threshold", "settled", "pose_threshold")
 
 
-def _log_row(logf, step, t, phase, q, q_est, v, w, res, scale, xr, yr, localized):
+def _pan_cols(world: SimWorld, pan_rate) -> dict:
+    """The log's pan columns (a robot with a pan joint; none otherwise)."""
+    if not world.robot.pan_joint:
+        return {}
+    return {"pan": world.pan, "pan_rate": 0.0 if pan_rate is None else pan_rate}
+
+
+def _log_row(logf, step, t, phase, q, q_est, v, w, res, scale, xr, yr, localized, extra=None):
     logf.write(
         {
+            **(extra or {}),
             "step": step,
             "t": t,
             "phase": phase,

@@ -10,6 +10,11 @@ commands go. Implementations:
 - a live camera with a command sink (``vservo live``) is a third implementation of the same
   protocol: ``frame()`` grabs, ``send()`` writes the command, ``clock()`` is the wall clock,
   ``odometry()`` the robot's, ``truth()`` None.
+
+A robot with a pan joint: ``send(v, omega, pan_rate)`` also turns the pan, and the world reads
+the joint back (``pan_angle()`` [rad], an encoder on a real robot); a world without
+``pan_angle`` cannot run a pan-joint robot, and the run loop refuses it (a recording cannot
+turn its camera: :class:`RecordedWorld` refuses a pan rate other than 0).
 """
 
 from __future__ import annotations
@@ -39,8 +44,8 @@ class World(Protocol):
         """The next camera frame (``Frame.image`` RGB uint8, ``Frame.t`` [s]); None: no more frames."""
         ...
 
-    def send(self, v: float, omega: float) -> None:
-        """Apply the command ``(v, omega)`` [m/s, rad/s] for one period."""
+    def send(self, v: float, omega: float, pan_rate: float = 0.0) -> None:
+        """Apply the command ``(v, omega)`` [m/s, rad/s] (and the pan rate [rad/s]) for one period."""
         ...
 
     def clock(self) -> float:
@@ -82,9 +87,14 @@ class SimWorld:
     render : callable, optional
         ``render(scene, wTc, camera, depth=False)`` -> an output with ``.rgb``; default
         :func:`vservo.scenes.render` (a sweep passes one that adds image noise).
+    robot : vservo.control.DiffDrive, optional
+        The robot (default the scene's). With a pan joint the camera is rendered at the pan angle
+        (:attr:`pan`, from 0 [rad]), which :meth:`send` integrates within the joint's range.
     """
 
-    def __init__(self, scene, start, dt: float, odometry_noise: float, rng: np.random.Generator, render=None):
+    def __init__(
+        self, scene, start, dt: float, odometry_noise: float, rng: np.random.Generator, render=None, robot=None
+    ):
         if render is None:
             from vservo.scenes import render  # lazy: only the simulation needs GL
 
@@ -98,13 +108,29 @@ class SimWorld:
         self.noise = float(odometry_noise)
         self.rng = rng
         self._odo: tuple[float, float] | None = None
+        self.robot = scene.robot if robot is None else robot
+        #: the pan joint's angle [rad] (0 without a pan joint)
+        self.pan = 0.0
+
+    def wTc(self) -> np.ndarray:
+        """The true camera pose ``wTc`` (4, 4): the robot's pose and the pan angle."""
+        return self.robot.mount.wTc(self.q, self.pan)
 
     def frame(self) -> Frame:
-        out = self._render(self.scene, self.scene.rig.wTc(self.q), self.camera, depth=False)
+        out = self._render(self.scene, self.wTc(), self.camera, depth=False)
         return Frame(self.k, f"{self.t:.6f}", self.t, out.rgb)
 
-    def send(self, v: float, omega: float) -> None:
+    def pan_angle(self) -> float:
+        """The pan joint's angle [rad] (its encoder)."""
+        return self.pan
+
+    def send(self, v: float, omega: float, pan_rate: float = 0.0) -> None:
         check_motion(self.scene, self.q, v, omega, self.dt)  # walls and map: Collision before moving
+        if pan_rate:
+            if not self.robot.pan_joint:
+                raise ValueError(f"pan rate {pan_rate!r}: the robot has no pan joint")
+            lim = self.robot.pan_limit  # the joint's hard stops
+            self.pan = min(max(self.pan + pan_rate * self.dt, -lim), lim)
         self.q = _unicycle(self.q, v, omega, self.dt)
         nv = 1 + self.noise * self.rng.standard_normal(2)
         self._odo = (v * nv[0], omega * nv[1])
@@ -148,7 +174,9 @@ class RecordedWorld:
             self.t = fr.t
         return fr
 
-    def send(self, v: float, omega: float) -> None:
+    def send(self, v: float, omega: float, pan_rate: float = 0.0) -> None:
+        if pan_rate:
+            raise ValueError("a recording cannot turn a pan joint (recorded frames: commands (v, omega) only)")
         self.commands.append((self.t, v, omega))
 
     def clock(self) -> float:

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vservo.servo.app import ACCEPT, MATRIX, STARTS, XFAIL, servo_config_for
+from vservo.servo.app import ACCEPT, MATRIX, XFAIL, row_robot, row_starts, servo_config_for
 
 pytestmark = pytest.mark.render
 
@@ -43,12 +43,13 @@ def _vservo(*args, timeout=600):
     )
 
 
-def _run(scene, scheme, features, start, out):
+def _run(scene, scheme, features, start, out, robot=None):
     from vservo.scenes import load_scene
     from vservo.servo.app import TeachOptions, run_teach
 
     opt = TeachOptions(
         scene=load_scene(scene),
+        robot=robot,
         out=out,
         start=(start[0], start[1], math.radians(start[2])),
         scheme=scheme,
@@ -75,7 +76,12 @@ def _record_row(name, k, s):
             "position_mm": s.final_position_error_m * 1e3,
             "heading_deg": s.final_heading_error_deg,
             "feature_px": s.final_feature_error_px,
+            "min_border_px": s.min_border_px,
         }
+        if s.pan is not None:
+            row.update(
+                final_pan_deg=math.degrees(s.pan["final_rad"]), max_abs_pan_deg=math.degrees(s.pan["max_abs_rad"])
+            )
         with open(path, "a") as f:
             f.write(json.dumps(row) + "\n")
 
@@ -84,15 +90,17 @@ def _record_row(name, k, s):
 def test_scenario_converges(tmp_path, name, scene, scheme, features, k):
     from vservo.scenes import load_scene
 
-    start = STARTS[scene][k]
-    s = _run(scene, scheme, features, start, tmp_path)
+    sc = load_scene(scene)
+    robot = row_robot(name, sc)
+    start = row_starts(name, scene)[k]
+    s = _run(scene, scheme, features, start, tmp_path, robot)
     _record_row(name, k, s)
     assert s.converged, s.reason
     limits = ACCEPT[name]
     assert s.stop_rule in limits["feature_px"], f"ended by {s.stop_rule}; row expects {sorted(limits['feature_px'])}"
     px = limits["feature_px"][s.stop_rule]
     # the acceptance limit is strictly tighter than the rule that ended the run (it can fail)
-    assert px < _rule_threshold_px(s.stop_rule, servo_config_for(load_scene(scene), scheme, features, 0.05))
+    assert px < _rule_threshold_px(s.stop_rule, servo_config_for(sc, scheme, features, 0.05, robot=robot))
     assert s.final_feature_error_px <= px
     assert s.final_position_error_m <= limits["position_m"]
     assert s.final_heading_error_deg <= limits["heading_deg"]
@@ -103,6 +111,34 @@ def test_scenario_converges(tmp_path, name, scene, scheme, features, k):
     assert m > 0 if scheme != "pbvs" else (m > 0 or math.isnan(m))  # posture PBVS has no margin
     if scheme == "pbvs":
         assert s.stop_rule == "pose_threshold"  # PBVS converges only through its pose test
+    if robot.pan_joint:
+        _check_pan_run(s, robot, tmp_path)
+
+
+def _check_pan_run(s, robot, out):
+    """A pan row: the pan within its limits over the whole run (the log), the dots in view from
+    start to end (true pose), the pan back at 0 at the handoff and at the stop."""
+    from vservo.servo.app import HANDOFF_PAN_RAD, STOP_PAN_RAD, read_log
+
+    log = read_log(out / "log.csv")
+    pan, rate = log["pan"], log["pan_rate"]
+    assert np.all(np.abs(pan) <= robot.pan_limit + 1e-12) and np.all(np.abs(rate) <= robot.pan_rate_max + 1e-9)
+    assert s.pan["max_abs_rad"] == pytest.approx(np.max(np.abs(pan)), abs=robot.pan_rate_max * 0.05)
+    assert s.pan["max_abs_rad"] > math.radians(15.0)  # the pan did turn
+    assert s.min_border_px > 0, "a feature left the image"
+    assert abs(s.handoff["pan_rad"]) < HANDOFF_PAN_RAD and abs(s.pan["final_rad"]) < STOP_PAN_RAD
+
+
+@pytest.mark.parametrize("k", range(3))
+def test_pan_starts_lose_the_features_without_the_pan(tmp_path, k):
+    """The pan row's starts, on the scene's robot (no pan joint): the approach turns the camera
+    away and the dots leave the image (the pan row keeps them at least 60 px inside)."""
+    from vservo.scenes import load_scene
+
+    sc = load_scene("default")
+    start = row_starts("ibvs-dots-pan", "default")[k]
+    s = _run("default", "ibvs", "dots", start, None, sc.robot)
+    assert s.pan is None and s.min_border_px < 0
 
 
 @pytest.fixture(scope="module")
