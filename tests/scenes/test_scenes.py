@@ -139,3 +139,20 @@ def test_cli_bad_scene_prints_one_line_and_exits_2(tmp_path):
     assert len(lines) == 1 and "targets[0].type" in lines[0] and "Traceback" not in r.stderr
     r = _vservo("snapshot", "--pose", "1,2", "--out", str(tmp_path / "x.png"))
     assert r.returncode == 2 and "--pose: expected 'x,y,phi_deg'" in r.stderr
+
+
+def test_robot_file_with_a_pan_joint(tmp_path):
+    from vservo.scenes import SceneError, load_robot
+
+    p = tmp_path / "pan.toml"
+    p.write_text("[robot]\npan_joint = true\npan_limit_deg = 45.0\npan_rate_max_deg = 60.0\n")
+    rb = load_robot(p)
+    assert rb.pan_joint and rb.dof == 3
+    assert rb.pan_limit == pytest.approx(math.radians(45.0)) and rb.pan_rate_max == pytest.approx(math.radians(60.0))
+    assert not load_robot(None).pan_joint
+    p.write_text("[robot]\npan_limit_deg = 45.0\n")  # a limit without the joint
+    with pytest.raises(SceneError, match="pan_limit_deg"):
+        load_robot(p)
+    p.write_text("[robot]\npan_joint = 1\n")
+    with pytest.raises(SceneError, match="pan_joint.*true or false"):
+        load_robot(p)

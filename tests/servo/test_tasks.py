@@ -18,6 +18,7 @@ from vservo.servo import (
     joint_limit_task,
     large_projection_operator,
     null_space_projector,
+    pan_command,
     point_interaction,
     prioritized,
     simulate_pan_visibility,
@@ -203,3 +204,40 @@ def test_base_only_loses_the_features_and_the_pan_keeps_them(start):
     assert pan.final_position_error_m < 1e-3
     # not checked by the rule: the visibility task has the target where the reference has it (measured 4e-6 px)
     assert abs(pan.history["centroid_px"][-1] - pan.centroid_star_px) < 0.01
+
+
+# --------------------------------------------------------------------------- pan_command
+@given(
+    arrays(float, 2, elements=finite),
+    arrays(float, 3, elements=finite),
+    st.floats(-5, 5, allow_nan=False),
+    st.floats(-1.0, 1.0, allow_nan=False),
+)
+@settings(max_examples=200, deadline=None)
+def test_pan_command_keeps_the_base_and_the_pan_in_range(base, J2, x2_dot, pan):
+    """The base's command is the main task's exactly, the secondary's rate is met through the pan
+    (when the pan moves x_2 and nothing clamps), and the pan never passes its limit in one step."""
+    lim, dt = 1.0, 0.05
+    u = pan_command(base, J2, x2_dot, pan, lim, dt)
+    np.testing.assert_array_equal(u[:2], base)
+    assert -lim - 1e-12 <= pan + u[2] * dt <= lim + 1e-12
+    if abs(J2[2]) > 0.1 and abs(pan) < 0.8 * lim:  # inside the activation band, the rate is the task's
+        rate = float(J2 @ u)
+        if abs(pan + u[2] * dt) < lim - 1e-9:
+            assert rate == pytest.approx(x2_dot, rel=1e-9, abs=1e-9)
+
+
+def test_pan_command_joint_limit_pushes_back_and_clamps():
+    lim, dt = 1.0, 0.05
+    u = pan_command([0.1, 0.0], [0.0, 0.0, 1.0], 0.0, 0.95, lim, dt)  # in the outer 10 %: pulled back
+    assert u[2] < 0
+    u = pan_command([0.1, 0.0], [0.0, 0.0, 1.0], 10.0, 0.99, lim, dt)  # asked to go past: clamped at the stop
+    assert 0.99 + u[2] * dt == pytest.approx(lim, abs=1e-12)
+
+
+def test_diff_drive_pan_stops_at_its_limit():
+    robot = DiffDrive(pan_joint=True, pan_rate_max=10.0, pan_limit=0.5)
+    q = robot.step([0.0, 0.0, 0.0, 0.45], [0.0, 0.0, 5.0], 0.05)
+    assert q[3] == 0.5
+    with pytest.raises(ValueError, match="pan_limit"):
+        DiffDrive(pan_joint=True, pan_limit=0.0)
