@@ -164,7 +164,12 @@ class ServoConfig:
         if self.robot.pan_joint and self.scheme != "ibvs":
             raise ValueError(
                 f"robot: a pan joint works with scheme 'ibvs' only (the pose laws of {self.scheme!r} take the "
-                "camera mount at pan 0), got scheme {self.scheme!r}"
+                f"camera mount at pan 0), got scheme {self.scheme!r}"
+            )
+        if self.robot.pan_joint and not kind.has_points:
+            raise ValueError(
+                "robot: a pan joint needs point features to keep in view "
+                f"({', '.join(k for k, v in KINDS.items() if v.has_points)}), got features {self.features!r}"
             )
 
     @classmethod

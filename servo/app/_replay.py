@@ -100,6 +100,8 @@ def load_replay_config(path) -> tuple[ServoConfig, FeatureModel, dict]:
     if not isinstance(doc.get("servo"), dict):
         raise InputError(f"--config: {path}: no [servo] table (expected a teach run's config.toml)")
     cfg = ServoConfig.from_dict(doc["servo"], f"--config {path}")
+    if cfg.robot.pan_joint:  # the step needs the pan angle of every frame, which a recording does not carry
+        raise InputError(f"--config: {path}: [servo.robot] has a pan joint; replay drives a 2-DOF robot only")
     try:
         model = FeatureModel.from_dict(doc.get("model", {}))
     except (TypeError, ValueError) as exc:

@@ -50,8 +50,9 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--robot",
         metavar="TOML",
-        help="with --target: the robot and camera mount (a [robot] table as in scene files; default: "
-        "the scene format's defaults, a level camera 0.3 m up, 0.1 m ahead of the axle)",
+        help="the robot and camera mount (a [robot] table as in scene files, e.g. with pan_joint = true); "
+        "with --scene it replaces the scene's robot; with --target the default is the scene format's "
+        "defaults, a level camera 0.3 m up, 0.1 m ahead of the axle",
     )
     p.add_argument("--start", help="start pose x,y,phi_deg (default: the scene's start)")
     p.add_argument("--scheme", default="ibvs", choices=["ibvs", "pbvs", "hybrid"], help="servo scheme (default ibvs)")
@@ -93,14 +94,14 @@ def add_arguments(p) -> None:
     add_json_flag(p)
 
 
-def check_scene(scene, start, dt: float, standoff: float, user_reference: bool) -> None:
+def check_scene(scene, start, dt: float, standoff: float, user_reference: bool, robot=None) -> None:
     """Refuse a scene and options that would not fit in memory, take forever or leave the map.
 
     The approach's duration is bounded below by a straight line at the robot's limits of speed
     and acceleration, ``max(d / v_max, 2 sqrt(d / a_max))``; the planned path is longer.
     """
     check_camera(scene.camera, scene.source)
-    rb = scene.robot
+    rb = robot if robot is not None else scene.robot
     # one step at full speed must stay within the footprint: walls are checked once a step
     dt_max = rb.radius / rb.v_max
     if dt > dt_max:
@@ -147,8 +148,25 @@ def options_from_args(args, out: Path):
     inputs = {"--reference": args.reference}
     if args.scene and Path(str(args.scene)).is_file():
         inputs["--scene"] = args.scene
+    robot = None
+    if getattr(args, "robot", None) is not None:
+        from vservo.scenes import SceneError, load_robot
+
+        check_input_file(args.robot, "--robot", text=True, what="TOML file")
+        inputs["--robot"] = args.robot
+        try:
+            robot = load_robot(args.robot)
+        except SceneError as exc:
+            raise UserError(str(exc), "--robot") from None
     check_output_dir(out, "--out", inputs)
-    check_scene(scene, start or scene.start, args.dt, args.standoff, ref is not None)
+    check_scene(scene, start or scene.start, args.dt, args.standoff, ref is not None, robot)
+    if robot is not None:
+        from ._teach import default_features, servo_config_for
+
+        try:  # a robot the scheme or features cannot drive (a pan joint: ibvs on point features)
+            servo_config_for(scene, args.scheme, args.features or default_features(scene), args.dt, robot=robot)
+        except ValueError as exc:
+            raise UserError(f"--robot {args.robot}: {exc}", "--robot") from None
     from ._runfolder import TEACH_OUTPUTS, prepare_run_folder
 
     prepare_run_folder(out, getattr(args, "force", False), TEACH_OUTPUTS)  # last: nothing refused after it
@@ -169,6 +187,7 @@ def options_from_args(args, out: Path):
         max_servo_steps=args.max_steps,
         progress=not args.json,
         bag=getattr(args, "bag", False),
+        robot=robot,
     )
 
 
@@ -254,8 +273,7 @@ def run_goal(args) -> int:
 def run(args) -> int:
     if args.target:
         return run_goal(args)
-    for name in ("camera", "robot"):
-        if getattr(args, name):
-            raise UserError(f"--{name}: only with --target (a scene has its own camera and robot)")
+    if args.camera:
+        raise UserError("--camera: only with --target (a scene has its own camera)")
     opt = options_from_args(args, check_output_dir(args.out, "--out"))
     return execute(opt, args.json)[0]

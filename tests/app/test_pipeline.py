@@ -213,3 +213,9 @@ def test_sim_world_renders_and_stops_the_pan(pan_setup):
     for _ in range(20):
         world.send(0.0, 0.0, 2.0)
     assert world.pan == cfg.robot.pan_limit  # the joint's hard stop
+
+
+def test_pan_robot_needs_point_features(pan_setup):
+    _, cfg, _ = pan_setup
+    with pytest.raises(ValueError, match="pan joint needs point features.*got features 'lines'"):
+        ServoConfig(features="lines", robot=cfg.robot)

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -17,6 +18,8 @@ import pytest
 from vservo.servo.app import ACCEPT, MATRIX, XFAIL, row_robot, row_starts, servo_config_for
 
 pytestmark = pytest.mark.render
+
+DATA = Path(__file__).resolve().parents[2] / "data"
 
 
 def _xfail(name, k):
@@ -299,3 +302,33 @@ def test_sigint_leaves_a_valid_log_and_summary(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["interrupted"] is True and s["converged"] is False and s["steps"] == n
     assert "Traceback" not in err
+
+
+def test_teach_cli_with_a_pan_robot(tmp_path):
+    """``teach --scene S --robot FILE``: the scene's run with that robot (a pan joint); the pan's
+    figures in the summary and the log; features it cannot keep in view, and a replay of the run's
+    config (a recording has no pan angle), are bad input (exit 2, nothing written)."""
+    robot = tmp_path / "pan.toml"
+    robot.write_text(
+        "[robot]\npan_joint = true\npan_limit_deg = 60.0\npan_rate_max_deg = 90.0\n[robot.mount]\nxyz = [0.1, 0.0, 0.3]\n"
+    )
+    out = tmp_path / "run"
+    r = _vservo(
+        "teach", "--scene", "default", "--robot", robot, "--start", "0.5,1.0,-15", "--out", out, "--json", "--no-video"
+    )
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["converged"] and s["min_border_px"] > 0 and s["pan"]["max_abs_rad"] > math.radians(15.0)
+    assert s["pan"]["limit_rad"] == pytest.approx(math.radians(60.0))
+    from vservo.servo.app import read_log
+
+    log = read_log(out / "log.csv")
+    assert np.all(np.abs(log["pan"]) <= math.radians(60.0)) and len(log["pan"]) == s["steps"]
+    bad = _vservo("teach", "--scene", "default", "--robot", robot, "--features", "lines", "--out", tmp_path / "o")
+    assert bad.returncode == 2 and "pan joint needs point features" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "o").exists()
+    rep = _vservo(
+        "replay", out / "reference.png", "--reference", out / "reference.png", "--camera", DATA / "sample" / "camera.yaml",
+        "--config", out / "config.toml", "--out", tmp_path / "rp",
+    )  # fmt: skip
+    assert rep.returncode == 2 and "has a pan joint" in rep.stderr and "Traceback" not in rep.stderr
