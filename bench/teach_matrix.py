@@ -16,10 +16,12 @@ from _common import parser, report
 def run_one(args):
     name, scene_name, scheme, features, start, k = args
     from vservo.scenes import load_scene
-    from vservo.servo.app import TeachOptions, run_teach
+    from vservo.servo.app import TeachOptions, row_robot, run_teach
 
+    scene = load_scene(scene_name)
     opt = TeachOptions(
-        scene=load_scene(scene_name),
+        scene=scene,
+        robot=row_robot(name, scene),
         start=(start[0], start[1], math.radians(start[2])),
         scheme=scheme,
         features=features,
@@ -40,6 +42,8 @@ def run_one(args):
         "stop_rule": s["stop_rule"],
         "reason": s["reason"],
         "wall_s": s["wall_time_s"],
+        "min_border_px": s["min_border_px"],
+        "max_pan_deg": math.degrees(s["pan"]["max_abs_rad"]) if "pan" in s else math.nan,
     }
 
 
@@ -48,10 +52,10 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--rows", help="comma-separated row names (default: all)")
     args = p.parse_args()
-    from vservo.servo.app import MATRIX, STARTS
+    from vservo.servo.app import MATRIX, row_starts
 
     rows = [r for r in MATRIX if not args.rows or r[0] in args.rows.split(",")]
-    jobs = [(n, sc, sch, f, st, k) for (n, sc, sch, f) in rows for k, st in enumerate(STARTS[sc])]
+    jobs = [(n, sc, sch, f, st, k) for (n, sc, sch, f) in rows for k, st in enumerate(row_starts(n, sc))]
     if args.jobs > 1:
         with mp.get_context("spawn").Pool(args.jobs) as pool:
             results = pool.map(run_one, jobs)
@@ -69,6 +73,8 @@ def main() -> None:
             ("heading_deg", "head deg"),
             ("feature_px", "feat px"),
             ("wall_s", "wall s"),
+            ("min_border_px", "border px"),
+            ("max_pan_deg", "max pan deg"),
             ("stop_rule", "stop rule"),
         ],
         args.json,
