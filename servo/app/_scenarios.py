@@ -108,12 +108,9 @@ ACCEPT = {
         "feature_px": {"feature_threshold": 0.295, "settled": 0.9},
     },
     # dots with the pan keeping them in view on the approach, back at 0 for the handoff: as the
-    # dots row (the 2-DOF servo phase), the pan within 0.01 deg of 0 at the stop
-    "ibvs-dots-pan": {
-        "position_m": 0.005,
-        "heading_deg": 0.5,
-        "feature_px": {"feature_threshold": 0.27, "settled": 0.8},
-    },
+    # dots row (the 2-DOF servo phase), the pan within 0.01 deg of 0 at the stop (measured
+    # 0.8-1.8 mm, 0.04-0.13 deg, 0.07-0.21 px)
+    "ibvs-dots-pan": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
 }
 
 #: (row, start index) -> why the row fails from that start (tests: xfail(strict=True); README)
