@@ -202,7 +202,7 @@ def robot_from_fields(rb: Fields) -> DiffDrive:
         math.radians(mt.num("tilt_deg", 0.0, lo=-89, hi=89)),
         math.radians(mt.num("pan_deg", 0.0, lo=-180, hi=180)),
     )
-    robot = DiffDrive(*wheel, mount=rig, **robot_limits)  # type: ignore[arg-type]
+    robot = DiffDrive(*wheel, mount=rig, **robot_limits)
     mt.check_unknown()
     rb.check_unknown()
     return robot

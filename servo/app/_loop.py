@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from vservo.servo import camera_jacobian, pan_command, point_interaction
 from vservo.vision import Camera, Frame, inv_T, wrap_angle
 
 from ._pipeline import Reference, ServoConfig, StepResult, StepState, servo_step
-from ._world import World, _unicycle
+from ._world import PanWorld, World, _unicycle
 
 __all__ = [
     "HANDOFF_CRITERION",
@@ -272,16 +273,17 @@ def approach_pan_command(target: PanTarget, robot, q_est, pan: float, base, retu
     return (1.0 - w_ret) * vis + w_ret * ret  # the base entries are ``base`` in both
 
 
-def _pan_world(world, robot) -> bool:
-    """True for a robot with a pan joint (the world must read the joint back); refuses a world that cannot."""
+def _pan_world(world: World, robot) -> PanWorld | None:
+    """The world as a :class:`~._world.PanWorld` for a robot with a pan joint (None without one);
+    refuses a world that cannot turn the joint and read it back."""
     if not robot.pan_joint:
-        return False
+        return None
     if not callable(getattr(world, "pan_angle", None)):
         raise ValueError(
             f"robot: has a pan joint, but this world ({type(world).__name__}) cannot turn it or read its angle "
             "(the simulation can; recordings and the live command sink carry (v, omega) only)"
         )
-    return True
+    return cast(PanWorld, world)
 
 
 @dataclass(eq=False)
@@ -333,8 +335,8 @@ def approach_phase(
     view, and is back at 0 for the handoff).
     """
     dt = world.dt
-    with_pan = _pan_world(world, robot)
-    if with_pan and pan_target is None:
+    pan_world = _pan_world(world, robot)
+    if pan_world is not None and pan_target is None:
         raise ValueError("approach: a robot with a pan joint needs the target to keep in view (pan_target)")
     t0 = world.clock()
 
@@ -369,7 +371,7 @@ def approach_phase(
         if frame is None or frame.image is None:  # a live camera stalled, ended or gave garbage
             out.stop_rule, out.reason = "lost", "no frame from the camera"
             break
-        pan = world.pan_angle() if with_pan else None  # type: ignore[attr-defined]
+        pan = pan_world.pan_angle() if pan_world is not None else None
         rTc_now = robot.mount.rTc_at(pan) if pan is not None else None
         q_est, localized = localizer.correct(frame.image, q_est, wTr_of, rTc_now)
         seen, unseen = (seen + 1, unseen) if localized else (0, unseen + 1)
@@ -418,13 +420,13 @@ def approach_phase(
                 scale = 1.0
         else:  # the profile is done: wait (standing) for the handoff criterion
             v, w, scale = 0.0, 0.0, 1.0
-        if pan is not None:
+        if pan_world is not None and pan is not None:
             assert pan_target is not None
             u = approach_pan_command(pan_target, robot, q_est, pan, [v, w], k >= k_pre, dt)
             u, scale = robot.saturate(u)  # the one rule: a pan rate above its limit slows the base too
             v, w = float(u[0]), float(u[1])
             record(frame, v, w, q_est, res, scale, (traj.x[kk], traj.y[kk]), localized, pan_rate=float(u[2]))
-            world.send(v, w, float(u[2]))
+            pan_world.send(v, w, float(u[2]))
         else:
             record(frame, v, w, q_est, res, scale, (traj.x[kk], traj.y[kk]), localized)
             world.send(v, w)
@@ -464,7 +466,7 @@ def servo_phase(
     raised by the step mark that frame ``lost`` (replay) instead of ending the run.
     """
     camera = world.camera
-    with_pan = _pan_world(world, cfg.robot)
+    pan_world = _pan_world(world, cfg.robot)
     t0 = world.clock() if first is None else first.t
     out = PhaseOutcome("servo", stop_rule="timeout", reason="time-out")
     state = StepState()
@@ -486,9 +488,8 @@ def servo_phase(
             frame = None
             continue
         try:
-            if with_pan:
-                pan = world.pan_angle()  # type: ignore[attr-defined]
-                res, new_state = servo_step(img, frame.t, reference, cfg, state, camera, pan=pan)
+            if pan_world is not None:
+                res, new_state = servo_step(img, frame.t, reference, cfg, state, camera, pan=pan_world.pan_angle())
             else:
                 res, new_state = servo_step(img, frame.t, reference, cfg, state, camera)
         except tolerate_errors as exc:
@@ -505,8 +506,8 @@ def servo_phase(
         if until_stop_rule and res.status == "stop":
             out.stop_rule, out.reason = "lost", "safe stop: features lost beyond the hold policy"
             break
-        if with_pan:
-            world.send(res.v, res.omega, res.pan_rate)
+        if pan_world is not None:
+            pan_world.send(res.v, res.omega, res.pan_rate)
         else:
             world.send(res.v, res.omega)
         if q_est is not None:  # dead reckoning goes on (logged as the estimate)

@@ -94,7 +94,7 @@ ACCEPT = {
     # the disk's ellipse: as regions (measured 1.3-3.4 mm, 0.07-0.28 deg, 0.22-0.24 px at the stop)
     "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
     # frame corners from edge intersections: starts settle at 0.32 px (the 2-DOF local minimum)
-    # (measured from starts 0 and 2: 0.42-2.4 mm, 0.03-0.16 deg, 0.17-0.32 px; start 1: XFAIL)
+    # (measured with the tag + dots localization: 0.7-2.0 mm, 0.04-0.13 deg, 0.22-0.32 px)
     "ibvs-segments": {
         "position_m": 0.005,
         "heading_deg": 0.5,
@@ -117,9 +117,4 @@ ACCEPT = {
 XFAIL: dict[tuple[str, int], str] = {
     ("hybrid-keypoints", 0): "2½D on ORB keypoints from (0.4, 0.5, -10°): times out at ~1.3 px "
     "(the homography from noisy keypoints keeps the rotation estimate from settling)",
-    # measured on the final tree of this session (all branches merged, tag corners as before perf):
-    ("hybrid-tags", 1): "2½D from start 1 times out at 1.7 px (3.6 mm, 0.14°); it converged "
-    "(1.7 mm) in the first version: a regression of this session whose cause is not found yet",
-    ("ibvs-segments", 2): "segments from start 2 stop (feature threshold) at 0.272 px, just above the 0.27 px "
-    "acceptance limit: frame corners from edge intersections are noisier than dots",
 }

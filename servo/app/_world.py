@@ -30,7 +30,7 @@ from vservo.vision import Camera, Frame, wrap_angle
 
 from ._safety import check_motion, check_route
 
-__all__ = ["RecordedWorld", "SimWorld", "World"]
+__all__ = ["PanWorld", "RecordedWorld", "SimWorld", "World"]
 
 
 class World(Protocol):
@@ -44,8 +44,8 @@ class World(Protocol):
         """The next camera frame (``Frame.image`` RGB uint8, ``Frame.t`` [s]); None: no more frames."""
         ...
 
-    def send(self, v: float, omega: float, pan_rate: float = 0.0) -> None:
-        """Apply the command ``(v, omega)`` [m/s, rad/s] (and the pan rate [rad/s]) for one period."""
+    def send(self, v: float, omega: float) -> None:
+        """Apply the command ``(v, omega)`` [m/s, rad/s] for one period."""
         ...
 
     def clock(self) -> float:
@@ -61,6 +61,18 @@ class World(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+class PanWorld(World, Protocol):
+    """A world that can run a robot with a pan joint: it turns the joint and reads it back."""
+
+    def send(self, v: float, omega: float, pan_rate: float = 0.0) -> None:
+        """Apply ``(v, omega)`` [m/s, rad/s] and the pan rate [rad/s] for one period."""
+        ...
+
+    def pan_angle(self) -> float:
+        """The pan joint's angle [rad]."""
+        ...
 
 
 def _unicycle(q, v, w, dt):
