@@ -88,7 +88,7 @@ if TYPE_CHECKING:
         warp_texture,
     )
     from ._pan import PAN_DEMO_TARGET, PanRunResult, simulate_pan_visibility
-    from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
+    from ._robots import FreeCamera, border_distance_px, camera_jacobian, check_visibility, visibility
     from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
     from ._tasks import (
         RedundantLaw,
@@ -179,6 +179,7 @@ __all__ = [
     "simulate_pan_visibility",
     # robots
     "FreeCamera",
+    "border_distance_px",
     "camera_jacobian",
     "visibility",
     "check_visibility",

@@ -28,7 +28,7 @@ from vservo.vision import Camera, inv_T, make_T, rot_z
 
 from ._features import point_interaction
 from ._laws import posture_command
-from ._robots import camera_jacobian
+from ._robots import border_distance_px, camera_jacobian
 from ._tasks import pan_command
 
 __all__ = ["PAN_DEMO_TARGET", "PanRunResult", "simulate_pan_visibility"]
@@ -94,9 +94,7 @@ def simulate_pan_visibility(
         wTc = robot.camera_pose(q)
         P_c = (PAN_DEMO_TARGET - wTc[:3, 3]) @ wTc[:3, :3]
         uv, Z = cam.project(P_c)
-        border = float(
-            np.min(np.minimum.reduce([uv[:, 0], cam.width - 1 - uv[:, 0], uv[:, 1], cam.height - 1 - uv[:, 1]]))
-        )
+        border = border_distance_px(uv, cam)
         if not np.all(Z > 0):
             border = -math.inf
         min_border = min(min_border, border)

@@ -25,7 +25,7 @@ from vservo.vision import SE3, Camera, Mat, Vec, exp_twist, inv_T, make_T, twist
 
 from ._errors import FeatureLost
 
-__all__ = ["FreeCamera", "camera_jacobian", "visibility", "check_visibility"]
+__all__ = ["FreeCamera", "border_distance_px", "camera_jacobian", "visibility", "check_visibility"]
 
 
 def camera_jacobian(robot: DiffDrive, q=None) -> Mat:
@@ -121,6 +121,17 @@ def visibility(P_c, camera: Camera, margin_px: float = 0.0) -> tuple[np.ndarray,
     uv, _ = camera.project(P)
     outside = ~camera.in_view(uv, margin_px) & ~behind
     return behind, outside
+
+
+def border_distance_px(uv_px, camera: Camera) -> float:
+    """The smallest distance [px] of the points ``uv_px`` (N, 2) to the image border, from the
+    first and last pixel centres (0 and width - 1): negative when one is outside; ``inf`` for none."""
+    uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
+    if not len(uv):
+        return math.inf
+    return float(
+        np.min(np.minimum.reduce([uv[:, 0], camera.width - 1 - uv[:, 0], uv[:, 1], camera.height - 1 - uv[:, 1]]))
+    )
 
 
 def check_visibility(P_c, camera: Camera, margin_px: float = 0.0) -> None:

@@ -24,7 +24,7 @@ from typing import cast
 import numpy as np
 
 from vservo.control import MPCTracker, SplinePath, path_between_poses, tracking_error, velocity_profile, wTr_of
-from vservo.servo import camera_jacobian, pan_command, point_interaction
+from vservo.servo import border_distance_px, camera_jacobian, pan_command, point_interaction
 from vservo.vision import Camera, Frame, inv_T, wrap_angle
 
 from ._pipeline import Reference, ServoConfig, StepResult, StepState, servo_step
@@ -254,7 +254,7 @@ def approach_pan_command(target: PanTarget, robot, q_est, pan: float, base, retu
     w_ret = 0.0
     if np.all(P0[:, 2] > 1e-3):
         uv, _ = cam.project(P0)
-        b0 = float(np.min(np.minimum.reduce([uv[:, 0], cam.width - 1 - uv[:, 0], uv[:, 1], cam.height - 1 - uv[:, 1]])))
+        b0 = border_distance_px(uv, cam)
         lo, hi = APPROACH_RETURN_BORDER_PX
         w_ret = min(max((b0 - lo) / (hi - lo), 0.0), 1.0)
     if w_ret >= 1.0:

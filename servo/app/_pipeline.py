@@ -51,7 +51,15 @@ import cv2
 import numpy as np
 
 from vservo.control import CameraMount, DiffDrive
-from vservo.servo import L_CHOICES, AdaptiveGain, ServoError, camera_jacobian, pan_command, visibility_task
+from vservo.servo import (
+    L_CHOICES,
+    AdaptiveGain,
+    ServoError,
+    border_distance_px,
+    camera_jacobian,
+    pan_command,
+    visibility_task,
+)
 from vservo.servo.kinds import (
     KINDS,
     SCHEMES,
@@ -467,21 +475,27 @@ def _pan_command(q_base, pan: float, meas, ref, valid, camera: Camera, cJq, cfg:
     rate = -PAN_RETURN_GAIN * pan
     uv = meas.uv_px[valid]
     if len(uv):
-        border = float(
-            np.min(np.minimum.reduce([uv[:, 0], camera.width - 1 - uv[:, 0], uv[:, 1], camera.height - 1 - uv[:, 1]]))
-        )
+        border = border_distance_px(uv, camera)
         w = min(max((PAN_VISIBILITY_BORDER_PX - border) / PAN_VISIBILITY_BORDER_PX, 0.0), 1.0)
         if w > 0.0:
             xy = camera.pixel_to_normalized(uv)
             xy_star = camera.pixel_to_normalized(ref.uv_px[valid])
-            x, y = xy[:, 0], xy[:, 1]
-            # d x_g / d(pan rate): the rotational part of the points' x rows (no depth needed)
-            j_pan = float(np.mean(np.column_stack([x * y, -(1.0 + x * x), y]) @ cJq[3:, 2]))
+            j_pan = _centroid_pan_jacobian(xy, cJq)
             if abs(j_pan) > 1e-9:
-                g = visibility_task([0.0, 0.0, j_pan], np.mean(x), np.mean(xy_star[:, 0]), 2, 3, PAN_VISIBILITY_GAIN)
+                g = visibility_task(
+                    [0.0, 0.0, j_pan], np.mean(xy[:, 0]), np.mean(xy_star[:, 0]), 2, 3, PAN_VISIBILITY_GAIN
+                )
                 rate = (1.0 - w) * rate + w * float(g[2])
     rb = cfg.robot
     return pan_command(q_base, [0.0, 0.0, 1.0], rate, pan, rb.pan_limit, cfg.dt)
+
+
+def _centroid_pan_jacobian(xy, cJq) -> float:
+    """``d x_g / d(pan rate)``: the centroid's normalized x rate per pan rate, for points at ``xy``
+    (N, 2) (normalized) and the pan column of ``cJq`` (6, 3). The pan axis goes through the camera
+    centre, so only the rotational part of the points' x rows counts (no depth needed)."""
+    x, y = xy[:, 0], xy[:, 1]
+    return float(np.mean(np.column_stack([x * y, -(1.0 + x * x), y]) @ cJq[3:, 2]))
 
 
 def _stop_test(cfg: ServoConfig, needs_pose: bool, err_px: float, q, pose_error) -> str:

@@ -30,6 +30,7 @@ import numpy as np
 
 from vservo.control import DiffDrive
 from vservo.scenes import Dots, Poster, Scene, Tag, TargetSet, render
+from vservo.servo import border_distance_px
 from vservo.servo.kinds import KINDS, FeatureModel, Reference, get_kind, get_scheme
 from vservo.vision import (
     Camera,
@@ -422,10 +423,7 @@ class _BorderWatch:
             b = -float(self.camera.width)
         else:
             uv, _ = self.camera.project(P_c)
-            cam = self.camera
-            b = float(
-                np.min(np.minimum.reduce([uv[:, 0], cam.width - 1 - uv[:, 0], uv[:, 1], cam.height - 1 - uv[:, 1]]))
-            )
+            b = border_distance_px(uv, self.camera)
         self.min_px = b if not self.min_px <= b else self.min_px
 
     def pan_summary(self) -> dict:
