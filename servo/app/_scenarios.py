@@ -91,10 +91,10 @@ ACCEPT = {
         "heading_deg": 0.5,
         "feature_px": {"feature_threshold": 0.79, "settled": 0.9},
     },
-    # the disk's ellipse: as regions (measured 1.3-3.4 mm, 0.07-0.28 deg, 0.22-0.24 px at the stop)
+    # the disk's ellipse: as regions (measured 1.1-2.0 mm, 0.05-0.15 deg, 0.23-0.25 px at the stop)
     "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
-    # frame corners from edge intersections: starts settle at 0.32 px (the 2-DOF local minimum)
-    # (measured with the tag + dots localization: 0.7-2.0 mm, 0.04-0.13 deg, 0.22-0.32 px)
+    # frame corners from edge intersections: a start may settle at 0.32 px (the 2-DOF local minimum)
+    # (measured: 0.68-1.95 mm, 0.04-0.13 deg, 0.22-0.32 px)
     "ibvs-segments": {
         "position_m": 0.005,
         "heading_deg": 0.5,
