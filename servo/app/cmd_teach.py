@@ -255,6 +255,12 @@ def run_goal(args) -> int:
         robot = load_robot(args.robot)  # None: the scene format's defaults
     except SceneError as exc:
         raise UserError(str(exc)) from None
+    if robot.pan_joint:  # replay and live, which take the goal folder, drive (v, omega) only
+        raise UserError(
+            f"--robot {args.robot}: a goal folder is for replay and live, which drive a 2-DOF robot; "
+            "got a robot with a pan joint",
+            "--robot",
+        )
     features = args.features or default_features(targets)
     cfg = ServoConfig.defaults_for(args.scheme, features, dt=args.dt, robot=robot)
     prepare_run_folder(out, args.force, GOAL_OUTPUTS)

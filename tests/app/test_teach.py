@@ -332,3 +332,8 @@ def test_teach_cli_with_a_pan_robot(tmp_path):
         "--config", out / "config.toml", "--out", tmp_path / "rp",
     )  # fmt: skip
     assert rep.returncode == 2 and "has a pan joint" in rep.stderr and "Traceback" not in rep.stderr
+    goal = _vservo(
+        "teach", "--reference", DATA / "sample" / "reference.png", "--target", DATA / "targets" / "dock.toml",
+        "--camera", DATA / "sample" / "camera.yaml", "--robot", robot, "--out", tmp_path / "goal",
+    )  # fmt: skip
+    assert goal.returncode == 2 and "pan joint" in goal.stderr and not (tmp_path / "goal").exists(), goal.stderr
