@@ -13,6 +13,7 @@ Nothing lost, nothing stale, nothing of the user's overwritten:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -64,14 +65,22 @@ REPLAY_OUTPUTS = ("log.csv", "summary.json", "video.mp4", "replay.png", "run.mca
 
 def write_atomic(path, data: str | bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename:
-    a reader (or a kill) sees the old file or the new one, never a part."""
+    a reader (or a kill) sees the old file or the new one, never a part. An exception on the
+    way (SIGINT or SIGTERM raise one from the CLI's guard, at any byte code) removes the
+    temporary file before it goes on: only ``kill -9`` can leave one (``prepare_run_folder``
+    clears it)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data.encode() if isinstance(data, str) else data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
     return path
 
 

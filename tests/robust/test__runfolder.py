@@ -106,6 +106,47 @@ def test_write_atomic_replaces_and_leaves_no_temporary(tmp_path):
     assert p.read_text() == '{"new": 1}' and [q.name for q in tmp_path.iterdir()] == ["a.json"]
 
 
+@pytest.mark.parametrize("where", ["write", "fsync", "replace"])
+def test_write_atomic_interrupted_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch, where):
+    """A signal (raised as an exception by the CLI's guard) inside the write: the old file stays
+    whole and the temporary goes (the random-moment signal tests found one left)."""
+    from vservo.servo.app import _runfolder
+
+    p = tmp_path / "summary.json"
+    p.write_text("old")
+
+    def interrupt(*a, **k):
+        raise KeyboardInterrupt
+
+    if where == "write":
+        real_open = open
+
+        class Breaking:
+            def __init__(self, f):
+                self.f = f
+
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                self.f.close()
+
+            def write(self, data):
+                self.f.write(data[: len(data) // 2])
+                raise KeyboardInterrupt
+
+        monkeypatch.setattr("builtins.open", lambda *a, **k: Breaking(real_open(*a, **k)))
+    elif where == "fsync":
+        monkeypatch.setattr(_runfolder.os, "fsync", interrupt)
+    else:
+        monkeypatch.setattr(_runfolder.os, "replace", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        write_atomic(p, '{"new": 1}')
+    monkeypatch.undo()
+    assert p.read_text() == "old"
+    assert [q.name for q in tmp_path.iterdir()] == ["summary.json"]
+
+
 def test_log_rows_reach_the_file_at_once(tmp_path):
     log = CsvLog(tmp_path / "log.csv", ["step", "v", "phase"])
     log.write_many([{"step": 0, "v": 0.25, "phase": "a,b"}, {"step": 1, "v": float("nan"), "phase": "x"}])
