@@ -14,6 +14,18 @@ ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "data" / "sample"
 
 
+def sample_args(sample) -> list:
+    """``--reference``, ``--camera`` and ``--config`` of the shipped sample (data/sample)."""
+    return [
+        "--reference",
+        sample / "reference.png",
+        "--camera",
+        sample / "camera.yaml",
+        "--config",
+        sample / "config.toml",
+    ]
+
+
 def summary(out_dir) -> dict:
     return json.loads((Path(out_dir) / "summary.json").read_text())
 
@@ -59,12 +71,7 @@ def folder_replay(tmp_path_factory, frames_dir, sample) -> Path:
     rc, _, err = vservo(
         "replay",
         frames_dir,
-        "--reference",
-        sample / "reference.png",
-        "--camera",
-        sample / "camera.yaml",
-        "--config",
-        sample / "config.toml",
+        *sample_args(sample),
         "--out",
         out,
         "--no-video",

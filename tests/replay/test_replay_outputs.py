@@ -8,7 +8,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from conftest import read_rows, summary, vservo
+from conftest import read_rows, sample_args, summary, vservo
 
 REQUIRED = [
     "frame",
@@ -39,12 +39,7 @@ def test_readme_command_replays_the_sample(tmp_path, sample):
     rc, stdout, err = vservo(
         "replay",
         sample / "servo.mp4",
-        "--reference",
-        sample / "reference.png",
-        "--camera",
-        sample / "camera.yaml",
-        "--config",
-        sample / "config.toml",
+        *sample_args(sample),
         "--out",
         out,
         "--json",
@@ -91,12 +86,7 @@ def test_progress_bar_and_text_summary_on_stderr(tmp_path, frames_dir, sample):
     rc, stdout, err = vservo(
         "replay",
         frames_dir,
-        "--reference",
-        sample / "reference.png",
-        "--camera",
-        sample / "camera.yaml",
-        "--config",
-        sample / "config.toml",
+        *sample_args(sample),
         "--out",
         tmp_path / "o",
         "--no-video",
@@ -242,12 +232,7 @@ def test_max_frames_and_single_image(tmp_path, frames_dir, sample):
     rc, _, err = vservo(
         "replay",
         frames_dir,
-        "--reference",
-        sample / "reference.png",
-        "--camera",
-        sample / "camera.yaml",
-        "--config",
-        sample / "config.toml",
+        *sample_args(sample),
         "--out",
         tmp_path / "o",
         "--no-video",
@@ -260,12 +245,7 @@ def test_max_frames_and_single_image(tmp_path, frames_dir, sample):
     rc, _, err = vservo(
         "replay",
         frames_dir / "frame_000002.png",
-        "--reference",
-        sample / "reference.png",
-        "--camera",
-        sample / "camera.yaml",
-        "--config",
-        sample / "config.toml",
+        *sample_args(sample),
         "--out",
         tmp_path / "p",
         "--no-video",
