@@ -88,7 +88,7 @@ if TYPE_CHECKING:
         warp_texture,
     )
     from ._pan import PAN_DEMO_TARGET, PanRunResult, simulate_pan_visibility
-    from ._robots import FreeCamera, camera_jacobian, check_visibility, visibility
+    from ._robots import FreeCamera, border_distance_px, camera_jacobian, check_visibility, visibility
     from ._sim import FEATURE_KINDS, SimConfig, SimResult, load_sim_config, simulate
     from ._tasks import (
         RedundantLaw,
@@ -96,6 +96,7 @@ if TYPE_CHECKING:
         joint_limit_task,
         large_projection_operator,
         null_space_projector,
+        pan_command,
         prioritized,
         switching_weight,
         visibility_task,
@@ -172,11 +173,13 @@ __all__ = [
     "joint_limit_task",
     "wheel_speed_task",
     "visibility_task",
+    "pan_command",
     "PAN_DEMO_TARGET",
     "PanRunResult",
     "simulate_pan_visibility",
     # robots
     "FreeCamera",
+    "border_distance_px",
     "camera_jacobian",
     "visibility",
     "check_visibility",
