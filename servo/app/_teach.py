@@ -629,8 +629,14 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
                 last = servo.last
                 phases.append(servo.to_dict())
                 stop_rule, reason = servo.stop_rule, servo.reason
-        except (KeyboardInterrupt, Collision) as exc:
-            if isinstance(exc, Collision):  # the robot stands where it was: the motion was refused
+        except BaseException as exc:
+            # a signal's exception can come out wrapped: raised inside a PyOpenGL call's ctypes
+            # conversion it leaves as ctypes.ArgumentError (seen once in the SIGINT test under
+            # load: exit 3 instead of 130); once a signal has come, it is what ended the run
+            signalled = guard.signum is not None or isinstance(exc, KeyboardInterrupt)
+            if not (signalled or isinstance(exc, Collision)):
+                raise
+            if not signalled:  # a collision: the robot stands where it was, the motion was refused
                 stop_rule, reason = "collision", f"collision: {exc}"
             else:
                 signum = guard.signum if guard.signum is not None else int(getattr(exc, "signum", signal.SIGINT))

@@ -84,3 +84,39 @@ def test_a_wrong_dot_association_falls_back_to_the_tag():
     assert how_tag == "tags"
     assert how == "tags", how
     assert np.array_equal(est, est_tag)
+
+
+def test_a_signal_that_comes_out_wrapped_still_ends_the_run_as_interrupted(tmp_path, monkeypatch):
+    """SIGINT raised inside a PyOpenGL call leaves it as ``ctypes.ArgumentError`` (ctypes wraps
+    what an argument conversion raises): the run still ends ``interrupted``, with its exit code
+    130 from the CLI, a valid log and summary (seen once in the SIGINT test under load)."""
+    import ctypes
+    import json
+    import os
+    import signal
+    import time
+
+    import vservo.scenes as scenes_pkg
+    from vservo.servo.app.cli import main
+
+    real_render = scenes_pkg.render
+    calls = [0]
+
+    def render(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] == 6:
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(5.0)  # the handler raises here
+            except BaseException as exc:
+                raise ctypes.ArgumentError("argument 1: KeyboardInterrupt") from exc
+        return real_render(*args, **kwargs)
+
+    monkeypatch.setattr(scenes_pkg, "render", render)
+    out = tmp_path / "run"
+    rc = main(["teach", "--scene", "default", "--out", str(out), "--no-video", "--max-steps", "50", "--json"])
+    assert rc == 128 + signal.SIGINT
+    s = json.loads((out / "summary.json").read_text())
+    assert s["stop_rule"] == "interrupted" and s["interrupted"] is True and s["status"] == "done", s
+    rows = (out / "log.csv").read_text().splitlines()
+    assert len(rows) >= 2 and all(r.count(",") == rows[0].count(",") for r in rows)
