@@ -6,7 +6,7 @@ import json
 
 import cv2
 import numpy as np
-from conftest import read_rows, summary, vservo, write_pngs
+from _replaytools import read_rows, summary, vservo, write_pngs
 
 
 def _run(tmp_path, input_path, sample, *extra, camera=True, config=True, reference=None):

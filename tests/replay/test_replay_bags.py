@@ -5,14 +5,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from conftest import read_rows, summary, vservo
+from _replaytools import read_rows, summary, vservo
 
 T0_NS = 1_700_000_000 * 10**9
 DT_NS = 50_000_000
 
 
 def _camera():
-    from conftest import SAMPLE
+    from _replaytools import SAMPLE
 
     from vservo.vision import load_camera
 

@@ -8,7 +8,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from conftest import read_rows, sample_args, summary, vservo
+from _replaytools import read_rows, sample_args, summary, vservo
 
 REQUIRED = [
     "frame",

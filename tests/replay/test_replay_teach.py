@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from conftest import read_rows, summary, vservo
+from _replaytools import read_rows, summary, vservo
 
 pytestmark = pytest.mark.render
 
