@@ -96,10 +96,10 @@ def test_a_signal_that_comes_out_wrapped_still_ends_the_run_as_interrupted(tmp_p
     import signal
     import time
 
-    import vservo.scenes as scenes_pkg
+    from vservo.servo.app import _teach
     from vservo.servo.app.cli import main
 
-    real_render = scenes_pkg.render
+    real_render = _teach.render  # the teach run's world renders through this name
     calls = [0]
 
     def render(*args, **kwargs):
@@ -112,7 +112,7 @@ def test_a_signal_that_comes_out_wrapped_still_ends_the_run_as_interrupted(tmp_p
                 raise ctypes.ArgumentError("argument 1: KeyboardInterrupt") from exc
         return real_render(*args, **kwargs)
 
-    monkeypatch.setattr(scenes_pkg, "render", render)
+    monkeypatch.setattr(_teach, "render", render)
     out = tmp_path / "run"
     rc = main(["teach", "--scene", "default", "--out", str(out), "--no-video", "--max-steps", "50", "--json"])
     assert rc == 128 + signal.SIGINT
