@@ -275,7 +275,8 @@ def reference_from_targets(
 ) -> tuple[Reference, np.ndarray, str]:
     """Reference features tied to the targets' geometry, and the desired camera pose ``tTcd``.
 
-    The pose of the targets is found by PnP in ``image`` (tags, else dots, else poster:
+    The pose of the targets is found by PnP in ``image`` (tags with the dots beside them, else dots,
+    else poster:
     :func:`estimate_camera_pose`), then the kind ties each reference feature to the targets'
     features projected at that pose (``kind.from_scene``): 3D points in the targets' frame,
     planes in the desired camera frame. Nothing comes from a renderer. ``tTcd`` given (tests:
