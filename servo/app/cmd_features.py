@@ -13,13 +13,11 @@ if TYPE_CHECKING:
 HELP = "extract image features (dots, tags, lines, regions, keypoints), optionally matched to a reference image"
 log = logging.getLogger("vservo")
 
-KINDS = ("dots", "tags", "lines", "regions", "keypoints")
-
 
 def add_arguments(p) -> None:
     p.add_argument("image", metavar="IMG", help="image file (PNG, JPEG, ...)")
     p.add_argument("--camera", metavar="CAM", required=True, help="calibration file (OpenCV or ROS YAML)")
-    p.add_argument("--kind", choices=KINDS, default="tags", help="feature kind (default: tags)")
+    p.add_argument("--kind", choices=tuple(EXTRACTORS), default="tags", help="feature kind (default: tags)")
     p.add_argument("--reference", metavar="REF", help="reference image: match the features to it")
     p.add_argument("--family", default="apriltag_36h11", help="tag family (default: apriltag_36h11)")
     p.add_argument(
@@ -52,20 +50,129 @@ def _parse_color(text):
     return c
 
 
-def _extract(kind, img, camera, ref_meas, args, matcher=None):
+class _Extractor:
+    """One ``--kind`` of ``vservo features``: how it measures an image with the command's options,
+    and what it adds to the output. The base is a plain extractor measured against the reference
+    measurement in the same image frame; the subclasses add what differs."""
+
+    #: a reference image of another size can be matched (keypoints: by descriptors)
+    any_size_reference = False
+
+    def __init__(self, name: str, measure):
+        self.name = name
+        self._measure = measure
+
+    def measure(self, img, camera, ref_img, args):
+        """``(measurement, reference measurement or None, context)``."""
+        ref_meas = self._measure(ref_img, camera, None, args) if ref_img is not None else None
+        return self._measure(img, camera, ref_meas, args), ref_meas, None
+
+    def add_output(self, out: dict, meas, img, ref_img, args, ctx) -> None:
+        """Kind-specific keys of the JSON document."""
+
+    def warn(self, args, out: dict) -> None:
+        """Say on stderr what the JSON alone would leave a user to guess."""
+
+    def found(self, meas, out: dict) -> str:
+        return f"{meas.n_valid} {self.name}"
+
+
+class _Tags(_Extractor):
+    def add_output(self, out, meas, img, ref_img, args, ctx) -> None:
+        import vservo.vision as V
+
+        tags = meas.extra["tags"]
+        out["tags"] = [{"id": int(i), "corners_px": c} for i, c in zip(tags.ids, tags.corners_px)]
+        out["n_tags"] = len(tags)
+        if len(tags) == 0:
+            out["families_found"] = V.tag_families_in(img, skip=args.family)
+
+    def warn(self, args, out) -> None:
+        if out["n_tags"]:
+            return
+        fams = out["families_found"]
+        if fams:
+            listed = ", ".join(f"{f} ({n} tag{'s' if n > 1 else ''})" for f, n in fams.items())
+            log.warning(
+                "%s: no %s tag found; the image contains %s: try --family %s",
+                args.image,
+                args.family,
+                listed,
+                next(iter(fams)),
+            )
+        else:
+            log.warning("%s: no %s tag found, nor a tag of any other family", args.image, args.family)
+
+    def found(self, meas, out) -> str:
+        return f"{out['n_tags']} tags ({meas.n_valid} corners)"
+
+
+class _Keypoints(_Extractor):
+    any_size_reference = True
+
+    def measure(self, img, camera, ref_img, args):
+        import vservo.vision as V
+
+        matcher = V.KeypointMatcher(ref_img if ref_img is not None else img, method=args.detector)
+        if ref_img is None:
+            return V.keypoint_reference(camera, matcher), None, matcher
+        ref_cam = camera if ref_img.shape[:2] == img.shape[:2] else camera.scaled(ref_img.shape[1], ref_img.shape[0])
+        return V.measure_keypoints(img, camera, matcher), V.keypoint_reference(ref_cam, matcher), matcher
+
+    def add_output(self, out, meas, img, ref_img, args, ctx) -> None:
+        import vservo.vision as V
+
+        kp = {"detector": args.detector, "budget": V.KEYPOINT_BUDGET, "n_reference": len(ctx)}
+        if ref_img is not None:
+            kp.update(meas.extra["matches"].summary())
+        out["keypoints"] = kp
+
+    def warn(self, args, out) -> None:
+        kp = out["keypoints"]
+        if "accepted" in kp and not kp["accepted"]:
+            log.warning(
+                "%s: keypoint matches refused (%s): %d candidates, %d inliers; the views may not overlap",
+                args.image,
+                kp["reason"],
+                kp["candidates"],
+                kp["inliers"],
+            )
+
+
+def _dots(img, camera, ref, args):
     import vservo.vision as V
 
-    if kind == "dots":
-        return V.measure_dots(img, camera, ref_meas, polarity=args.polarity)
-    if kind == "tags":
-        return V.measure_tags(img, camera, ref_meas, family=args.family)
-    if kind == "lines":
-        return V.measure_lines(img, camera, ref_meas)
-    if kind == "regions":
-        col = _parse_color(args.color)
-        kw = {"color": col} if col is not None else {"polarity": args.polarity}
-        return V.measure_regions(img, camera, ref_meas, **kw)
-    return V.measure_keypoints(img, camera, matcher)
+    return V.measure_dots(img, camera, ref, polarity=args.polarity)
+
+
+def _tags(img, camera, ref, args):
+    import vservo.vision as V
+
+    return V.measure_tags(img, camera, ref, family=args.family)
+
+
+def _lines(img, camera, ref, args):
+    import vservo.vision as V
+
+    return V.measure_lines(img, camera, ref)
+
+
+def _regions(img, camera, ref, args):
+    import vservo.vision as V
+
+    col = _parse_color(args.color)
+    kw = {"color": col} if col is not None else {"polarity": args.polarity}
+    return V.measure_regions(img, camera, ref, **kw)
+
+
+#: THE table of ``--kind``: the extractors of vservo.vision with this command's options
+EXTRACTORS: dict[str, _Extractor] = {
+    "dots": _Extractor("dots", _dots),
+    "tags": _Tags("tags", _tags),
+    "lines": _Extractor("lines", _lines),
+    "regions": _Extractor("regions", _regions),
+    "keypoints": _Keypoints("keypoints", None),
+}
 
 
 def run(args) -> int:
@@ -92,29 +199,14 @@ def run(args) -> int:
         camera = camera.scaled(img.shape[1], img.shape[0])
     ref_img = _read_image(args.reference, "--reference") if args.reference else None
     kind = args.kind
-    if ref_img is not None and ref_img.shape[:2] != img.shape[:2] and kind != "keypoints":
+    ex = EXTRACTORS[kind]
+    if ref_img is not None and ref_img.shape[:2] != img.shape[:2] and not ex.any_size_reference:
         raise UserError(
             f"--reference {args.reference}: size {ref_img.shape[1]}x{ref_img.shape[0]} differs from IMG's "
             f"{img.shape[1]}x{img.shape[0]}; only --kind keypoints matches a reference of another size "
             f"(--kind {kind} compares positions in one image frame)"
         )
-    matcher = None
-    ref_meas = None
-    if kind == "keypoints":
-        matcher = V.KeypointMatcher(ref_img if ref_img is not None else img, method=args.detector)
-        if ref_img is not None:
-            ref_cam = (
-                camera if ref_img.shape[:2] == img.shape[:2] else camera.scaled(ref_img.shape[1], ref_img.shape[0])
-            )
-            ref_meas = V.keypoint_reference(ref_cam, matcher)
-            meas = V.measure_keypoints(img, camera, matcher)
-        else:
-            meas = V.keypoint_reference(camera, matcher)
-    elif ref_img is not None:
-        ref_meas = _extract(kind, ref_img, camera, None, args)
-        meas = _extract(kind, img, camera, ref_meas, args)
-    else:
-        meas = _extract(kind, img, camera, None, args)
+    meas, ref_meas, ctx = ex.measure(img, camera, ref_img, args)
 
     out = {
         "image": args.image,
@@ -157,21 +249,7 @@ def run(args) -> int:
         ]
     out["n_features"] = len(meas)
     out["n_valid"] = meas.n_valid
-    if kind == "tags":
-        tags = meas.extra["tags"]
-        out["tags"] = [{"id": int(i), "corners_px": c} for i, c in zip(tags.ids, tags.corners_px)]
-        out["n_tags"] = len(tags)
-        if len(tags) == 0:
-            out["families_found"] = V.tag_families_in(img, skip=args.family)
-    if kind == "keypoints":
-        kp = {
-            "detector": args.detector,
-            "budget": V.KEYPOINT_BUDGET,
-            "n_reference": len(matcher) if matcher is not None else 0,
-        }
-        if ref_img is not None:
-            kp.update(meas.extra["matches"].summary())
-        out["keypoints"] = kp
+    ex.add_output(out, meas, img, ref_img, args, ctx)
     if ref_meas is not None:
         both = meas.valid & ref_meas.valid
         m = []
@@ -192,11 +270,11 @@ def run(args) -> int:
     if args.annotate:
         _annotate(img, meas, ref_meas, args.annotate)
         out["annotated"] = args.annotate
-    _warn(args, kind, out)
+    ex.warn(args, out)
     if args.json:
         emit_json(out)
     else:
-        what = f"{out['n_tags']} tags ({meas.n_valid} corners)" if kind == "tags" else f"{meas.n_valid} {kind}"
+        what = ex.found(meas, out)
         log.info("%s: %s found (%s)", args.image, what, "matched to the reference" if ref_meas else "no reference")
         for p in out["points"]:
             log.info("  %-12s u=%8.2f v=%8.2f", p["id"], *p["uv_px"])
@@ -207,32 +285,6 @@ def run(args) -> int:
         if ref_meas is not None:
             log.info("  %d matches to the reference", len(out["matches"]))
     return 0
-
-
-def _warn(args, kind, out) -> None:
-    """Say on stderr what the JSON alone would leave a user to guess."""
-    if kind == "tags" and out["n_tags"] == 0:
-        fams = out["families_found"]
-        if fams:
-            listed = ", ".join(f"{f} ({n} tag{'s' if n > 1 else ''})" for f, n in fams.items())
-            log.warning(
-                "%s: no %s tag found; the image contains %s: try --family %s",
-                args.image,
-                args.family,
-                listed,
-                next(iter(fams)),
-            )
-        else:
-            log.warning("%s: no %s tag found, nor a tag of any other family", args.image, args.family)
-    if kind == "keypoints" and "accepted" in out["keypoints"] and not out["keypoints"]["accepted"]:
-        kp = out["keypoints"]
-        log.warning(
-            "%s: keypoint matches refused (%s): %d candidates, %d inliers; the views may not overlap",
-            args.image,
-            kp["reason"],
-            kp["candidates"],
-            kp["inliers"],
-        )
 
 
 def _annotation_scale(shape) -> float:
