@@ -188,10 +188,23 @@ def prioritized(J1, x1_dot, J2, x2_dot, rcond: float = 1e-8) -> tuple[Vec, Mat]:
     """
     J1 = np.atleast_2d(np.asarray(J1, dtype=float))
     J2 = np.atleast_2d(np.asarray(J2, dtype=float))
-    q1 = np.linalg.pinv(J1, rcond=rcond) @ np.asarray(x1_dot, dtype=float).reshape(-1)
+    q1 = _task_pinv(J1, rcond) @ np.asarray(x1_dot, dtype=float).reshape(-1)
     P1 = null_space_projector(J1, rcond)
-    q2 = np.linalg.pinv(J2 @ P1, rcond=rcond) @ (np.asarray(x2_dot, dtype=float).reshape(-1) - J2 @ q1)
+    q2 = _task_pinv(J2 @ P1, rcond) @ (np.asarray(x2_dot, dtype=float).reshape(-1) - J2 @ q1)
     return q1 + P1 @ q2, P1
+
+
+#: a task Jacobian with no entry above this has no direction to move along: its pseudo-inverse is
+#: taken as 0. numpy's pinv cuts singular values relative to the largest only, so a Jacobian of
+#: subnormal entries (found by the property test: 2.2e-311) inverts to inf, and 0 x inf is NaN
+TINY_TASK_JACOBIAN = 1e-12
+
+
+def _task_pinv(A: Mat, rcond: float) -> Mat:
+    """``pinv(A)``, or 0 for a Jacobian below :data:`TINY_TASK_JACOBIAN` everywhere."""
+    if not np.abs(A).max(initial=0.0) > TINY_TASK_JACOBIAN:
+        return np.zeros(A.T.shape)
+    return np.linalg.pinv(A, rcond=rcond)
 
 
 def joint_limit_task(q, lower, upper, index, M: int, activation: float = 0.1, gain: float = 1.0) -> Vec:

@@ -5,8 +5,16 @@ from __future__ import annotations
 import os
 
 import pytest
+from hypothesis import settings
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+# Property tests draw the same examples on every run (deterministic by default, like every
+# seeded test here), with no example database carried between runs; HYPOTHESIS_PROFILE=explore
+# draws new random examples (what found the subnormal-Jacobian NaN in servo._tasks)
+settings.register_profile("deterministic", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 
 def _in_ci() -> bool:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -214,6 +214,8 @@ def test_base_only_loses_the_features_and_the_pan_keeps_them(start):
     st.floats(-1.0, 1.0, allow_nan=False),
 )
 @settings(max_examples=200, deadline=None)
+# found by a random run: a Jacobian of subnormal entries made the pan rate NaN (servo._tasks.TINY_TASK_JACOBIAN)
+@example(np.zeros(2), np.full(3, 2.225073858507e-311), 0.0, 0.0)
 def test_pan_command_keeps_the_base_and_the_pan_in_range(base, J2, x2_dot, pan):
     """The base's command is the main task's exactly, the secondary's rate is met through the pan
     (when the pan moves x_2 and nothing clamps), and the pan never passes its limit in one step."""
