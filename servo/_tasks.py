@@ -204,7 +204,7 @@ def _task_pinv(A: Mat, rcond: float) -> Mat:
     """``pinv(A)``, or 0 for a Jacobian below :data:`TINY_TASK_JACOBIAN` everywhere."""
     if not np.abs(A).max(initial=0.0) > TINY_TASK_JACOBIAN:
         return np.zeros(A.T.shape)
-    return np.linalg.pinv(A, rcond=rcond)
+    return np.asarray(np.linalg.pinv(A, rcond=rcond), dtype=float)
 
 
 def joint_limit_task(q, lower, upper, index, M: int, activation: float = 0.1, gain: float = 1.0) -> Vec:
