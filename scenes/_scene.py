@@ -12,7 +12,6 @@ pose in the robot frame: a forward-looking OpenCV camera (z forward, x right, y 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ import numpy as np
 from vservo.control import CameraMount, DiffDrive
 from vservo.vision import Camera
 
-from ._spec import Fields, SceneError
+from ._spec import Fields, SceneError, read_toml
 from ._targets import (
     Target,
     TargetSet,
@@ -166,12 +165,7 @@ def load_scene(name_or_path) -> Scene:
         raise SceneError(
             f"scene {str(name_or_path)!r}: not a built-in scene ({', '.join(builtin_scenes())}) nor a TOML file"
         )
-    try:
-        doc = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{p}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise SceneError(f"{p}: not a text file") from None
+    doc = read_toml(p)
     return scene_from_dict(doc, str(p), p.parent)
 
 
@@ -217,12 +211,7 @@ def load_robot(path=None) -> DiffDrive:
     p = Path(str(path))
     if not p.is_file():
         raise SceneError(f"robot file {str(path)!r}: no such file")
-    try:
-        doc = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{p}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise SceneError(f"{p}: not a text file") from None
+    doc = read_toml(p)
     f = Fields(doc, str(p))
     robot = robot_from_fields(f.table_("robot"))
     f.check_unknown()

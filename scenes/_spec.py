@@ -11,7 +11,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-__all__ = ["Fields", "SceneError"]
+__all__ = ["Fields", "SceneError", "read_toml"]
 
 
 class SceneError(ValueError):
@@ -19,6 +19,19 @@ class SceneError(ValueError):
 
 
 _MISSING = object()
+
+
+def read_toml(p) -> dict:
+    """The TOML document of the file ``p`` (an existing file); ``SceneError`` naming the file when
+    it is not valid TOML or not text. THE reader of scene, robot and target files."""
+    import tomllib
+
+    try:
+        return tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{p}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise SceneError(f"{p}: not a text file") from None
 
 
 class Fields:

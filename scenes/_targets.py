@@ -34,7 +34,7 @@ from vservo.vision import (
     wrap_angle,
 )
 
-from ._spec import Fields, SceneError
+from ._spec import Fields, SceneError, read_toml
 
 __all__ = [
     "Part",
@@ -524,17 +524,10 @@ class TargetSet:
 def load_targets(path) -> TargetSet:
     """Read a target file: TOML with ``[[targets]]`` tables of the scene format (and optional
     ``name``, ``description``). Raises :class:`SceneError` naming the file and field."""
-    import tomllib
-
     p = Path(str(path))
     if not p.is_file():
         raise SceneError(f"target file {str(path)!r}: no such file")
-    try:
-        doc = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{p}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise SceneError(f"{p}: not a text file") from None
+    doc = read_toml(p)
     f = Fields(doc, str(p))
     name = f.text("name", p.stem)
     description = f.text("description", "")
