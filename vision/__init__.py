@@ -94,6 +94,7 @@ if TYPE_CHECKING:
         PoseSolution,
         decompose_homography,
         estimate_homography,
+        refine_homography,
         solve_pnp,
         solve_pnp_tag,
         tag_object_points,
@@ -210,6 +211,7 @@ __all__ = [
     "tag_object_points",
     "HomographySolution",
     "estimate_homography",
+    "refine_homography",
     "decompose_homography",
     # ellipse, vanishing points, line intersections (issue 14)
     "EllipseMeasure",

@@ -159,6 +159,95 @@ def solve_pnp_tag(corners_px, size_m: float, camera, refine: bool = True) -> PnP
     return solve_pnp(tag_object_points(size_m), c.reshape(4, 2), camera, "ippe_square", refine)
 
 
+#: ECC iterations at most: from a keypoint homography (corners within ~1 px) the rendered poster
+#: views of the approach converge in 10-40
+ECC_ITERATIONS = 60
+#: ECC stops when the warp's update is below this (its own parameter units, ~px for the translation)
+ECC_EPS = 1e-6
+#: lowest correlation accepted: a true alignment of the rendered poster measured 0.986-0.995 (lit,
+#: 0.15-1 m before the goal); a warp that slid onto other texture correlates far lower
+ECC_MIN_CORRELATION = 0.9
+#: template border left out of the alignment [px of the reduced template]: along the target's
+#: edges the image mixes in its surroundings (bilinear), which biased the warp inwards (measured
+#: on an exact synthetic warp: corners 0.12-0.22 px off with the border, 0.002-0.014 px without 3 px)
+ECC_BORDER_PX = 3
+#: largest move of a template corner from the initial homography [px]: the keypoint homography is
+#: within ~2 px there (measured up to 1.9 px), so a larger move is a slide, not a refinement
+ECC_MAX_MOVE_PX = 4.0
+
+
+def refine_homography(template, image, H0, *, iterations: int = ECC_ITERATIONS, eps: float = ECC_EPS):
+    r"""Sub-pixel homography of a planar textured target by image alignment (ECC).
+
+    Starts from ``H0`` (``uv ~ H0 @ template_uv``, e.g. the RANSAC homography of matched
+    keypoints) and maximizes the enhanced correlation coefficient between the template and the
+    image warped onto it (Evangelidis & Psarakis 2008, ``cv2.findTransformECC``): every pixel of
+    the target's texture counts, not only keypoints, and the correlation is invariant to the
+    target's gain and offset (lighting). The template is first reduced (area average) to about
+    the size it has in the image, so that both carry the same detail, and its border
+    (:data:`ECC_BORDER_PX`) is left out, where the image mixes in the target's surroundings. Parts
+    of the template outside the image are left out too.
+
+    Measured on the rendered poster (12 views 0.15-1 m before the goal): the ORB keypoints'
+    homography has its corners 0.64 px off the truth (median; 1.9 px worst), this one 0.03 px
+    (0.08 px); the camera pose from it is 10x more accurate across the line of sight.
+
+    Parameters
+    ----------
+    template : ndarray (h, w) or (h, w, 3|4), uint8
+        The target's texture (pixels ``template_uv``).
+    image : ndarray (H, W) or (H, W, 3|4), uint8
+        The current image.
+    H0 : ndarray (3, 3)
+        Initial homography template px -> image px.
+
+    Returns
+    -------
+    (H, rho) : (ndarray (3, 3) or None, float)
+        The refined homography (normalized ``H[2, 2] = 1``) and the correlation; ``H`` is None
+        when ECC fails, correlates below :data:`ECC_MIN_CORRELATION` or moves a template corner
+        more than :data:`ECC_MAX_MOVE_PX` from ``H0``.
+    """
+    from ._image import as_gray
+
+    T = as_gray(template, "template").astype(np.float32)
+    img = as_gray(image).astype(np.float32)
+    H0 = np.asarray(H0, float)
+    if H0.shape != (3, 3) or not np.isfinite(H0).all():
+        raise ValueError(f"H0: expected a finite (3, 3) homography, got shape {H0.shape}")
+    h, w = T.shape
+    # scale of H0 at the template's centre (its Jacobian's determinant) -> the template's size
+    c = np.array([w / 2.0, h / 2.0, 1.0])
+    p = H0 @ c
+    J = np.empty((2, 2))
+    for k in range(2):
+        q = H0 @ (c + np.eye(3)[k])
+        J[:, k] = q[:2] / q[2] - p[:2] / p[2]
+    s = min(float(np.sqrt(abs(np.linalg.det(J)))), 1.0)
+    ws, hs = max(round(w * s), 16), max(round(h * s), 16)
+    sx, sy = ws / w, hs / h
+    # template px -> reduced px, pixel centres kept (cv2.resize's convention)
+    S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+    Ts = T if (ws, hs) == (w, h) else cv2.resize(T, (ws, hs), interpolation=cv2.INTER_AREA)
+    b = ECC_BORDER_PX
+    Ts = np.ascontiguousarray(Ts[b : hs - b, b : ws - b])
+    S = np.array([[1.0, 0.0, -b], [0.0, 1.0, -b], [0.0, 0.0, 1.0]]) @ S  # template px -> cropped px
+    Hs = H0 @ np.linalg.inv(S)
+    Hs = (Hs / Hs[2, 2]).astype(np.float32)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, int(iterations), float(eps))
+    try:
+        rho, Hs = cv2.findTransformECC(Ts, img, Hs, cv2.MOTION_HOMOGRAPHY, crit, None, 1)
+    except cv2.error:  # did not converge, or no overlap left
+        return None, 0.0
+    H = Hs.astype(float) @ S
+    H /= H[2, 2]
+    corners = np.array([[[0.0, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [0.0, h - 1.0]]])
+    move = np.hypot(*(cv2.perspectiveTransform(corners, H) - cv2.perspectiveTransform(corners, H0))[0].T).max()
+    if not (rho >= ECC_MIN_CORRELATION and move <= ECC_MAX_MOVE_PX):
+        return None, float(rho)
+    return H, float(rho)
+
+
 def estimate_homography(ref_uv_px, uv_px, ransac_px: float = 2.0):
     """Homography ``G`` (3, 3) with ``uv ~ G ref_uv`` (pixels) by RANSAC.
 

@@ -40,6 +40,7 @@ from vservo.vision import (
     inv_T,
     localize_points,
     pose_from_points,
+    refine_homography,
     wrap_angle,
 )
 
@@ -177,9 +178,47 @@ def estimate_camera_pose(image, camera: Camera, scene: Scene | TargetSet, matche
                 matchers[pt.name] = KeypointMatcher(pt.image, n_features=1500)
             m = matchers[pt.name].match(image)
             if len(m.ref_index) >= 12:
+                res = _poster_aligned(image, camera, pt, m.model, wTc_pred)
+                if res is not None:
+                    return res
                 P_w = pt._to_w(pt.image_to_target(m.ref_uv_px))
                 return _pnp_world(P_w, m.uv_px, camera, "poster", wTc_pred)
     return None, "none", math.nan
+
+
+#: the poster's texture points whose image under the aligned homography give its pose: a grid
+#: over the texture (corners of a 5 % margin), those at least this far inside the image [px]
+POSTER_GRID = (8, 10)
+POSTER_GRID_MARGIN_PX = 3.0
+
+
+def _poster_aligned(image, camera, pt, H0, wTc_pred=None):
+    """The poster's pose from its homography refined by image alignment
+    (:func:`vservo.vision.refine_homography`), or None (no homography, ECC refused, fewer than
+    12 grid points in view). The keypoints' own PnP is 10x less accurate across the line of
+    sight (measured at 0.15-1.2 m before the goal: robot lateral error median 15.6 mm, 106 mm
+    worst, heading 0.50 deg; aligned: 1.4 mm, 7.8 mm, 0.05 deg), which left the unicycle a lateral
+    offset at the handoff that its servo law cannot remove."""
+    if H0 is None or np.shape(H0) != (3, 3):
+        return None
+    H, _ = refine_homography(pt.image, image, H0)
+    if H is None:
+        return None
+    h, w = pt.image.shape[:2]
+    gx, gy = np.meshgrid(
+        np.linspace(0.05 * w, 0.95 * w, POSTER_GRID[0]), np.linspace(0.05 * h, 0.95 * h, POSTER_GRID[1])
+    )
+    g = np.column_stack([gx.ravel(), gy.ravel()])
+    uvh = np.column_stack([g, np.ones(len(g))]) @ H.T
+    uv = uvh[:, :2] / uvh[:, 2:]
+    mg = POSTER_GRID_MARGIN_PX
+    ok = (
+        (uv[:, 0] >= mg) & (uv[:, 0] <= camera.width - 1 - mg) & (uv[:, 1] >= mg) & (uv[:, 1] <= camera.height - 1 - mg)
+    )
+    if ok.sum() < 12:
+        return None
+    res = _pnp_world(pt._to_w(pt.image_to_target(g[ok])), uv[ok], camera, "poster", wTc_pred)
+    return res if res[0] is not None else None
 
 
 def _pnp_world(P_w, uv, camera, how, wTc_pred=None):

@@ -1,5 +1,6 @@
 """The approach's localization from the scene's known targets (``servo.app._teach``): a tag alone
-against the tag with the dots seen beside it, both against the renderer's true pose."""
+against the tag with the dots seen beside it, the poster's keypoints against its aligned
+homography, all against the renderer's true pose."""
 
 from __future__ import annotations
 
@@ -58,6 +59,34 @@ def test_dots_beside_the_tag_sharpen_the_pose():
     from vservo.servo.app._teach import FUSED_MAX_REPROJ_PX
 
     assert max(f[3] for f in fused) < FUSED_MAX_REPROJ_PX
+
+
+def test_the_aligned_poster_homography_sharpens_the_pose(monkeypatch):
+    """Poster scene, 12 poses of the approach (0.15-1.2 m before the goal, ±5 cm, ±5°): the pose
+    from the homography refined by image alignment against the keypoints' own PnP (the fallback,
+    reached here by refusing the alignment).
+
+    Measured: keypoints alone 15.6 mm median lateral error (106 mm worst), 0.50° median heading
+    (3.1° worst); aligned 1.4 mm (7.8 mm), 0.05° (0.22°)."""
+    from vservo.scenes import load_scene
+    from vservo.servo.app import _teach
+
+    scene = load_scene("poster")
+    rng = np.random.default_rng(11)
+    g = np.asarray(scene.goal, float)
+    poses = [
+        g + np.array([-rng.uniform(0.15, 1.2), rng.uniform(-0.05, 0.05), math.radians(rng.uniform(-5, 5))])
+        for _ in range(12)
+    ]
+    aligned = _errors(scene, poses, scene)
+    monkeypatch.setattr(_teach, "refine_homography", lambda *a, **k: (None, 0.0))
+    keypoints = _errors(scene, poses, scene)
+    assert all(a[0] == "poster" for a in aligned + keypoints)
+    lat_a, lat_k = np.median([a[1] for a in aligned]), np.median([k[1] for k in keypoints])
+    assert lat_a < 3.0 and lat_a < 0.25 * lat_k, (lat_a, lat_k)
+    assert max(a[1] for a in aligned) < max(k[1] for k in keypoints)
+    head_a, head_k = np.median([a[2] for a in aligned]), np.median([k[2] for k in keypoints])
+    assert head_a < 0.1 and head_a < 0.25 * head_k, (head_a, head_k)
 
 
 def test_a_wrong_dot_association_falls_back_to_the_tag():
