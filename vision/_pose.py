@@ -236,7 +236,9 @@ def refine_homography(template, image, H0, *, iterations: int = ECC_ITERATIONS, 
     Hs = (Hs / Hs[2, 2]).astype(np.float32)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, int(iterations), float(eps))
     try:
-        rho, Hs = cv2.findTransformECC(Ts, img, Hs, cv2.MOTION_HOMOGRAPHY, crit, None, 1)
+        # gaussFiltSize 1: no pre-smoothing (the default 5 blurred the texture's detail and doubled
+        # the pose error on the poster); OpenCV's stubs lack this 7-argument form
+        rho, Hs = cv2.findTransformECC(Ts, img, Hs, cv2.MOTION_HOMOGRAPHY, crit, None, 1)  # type: ignore[call-overload]
     except cv2.error:  # did not converge, or no overlap left
         return None, 0.0
     H = Hs.astype(float) @ S

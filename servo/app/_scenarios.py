@@ -114,7 +114,7 @@ ACCEPT = {
 }
 
 #: (row, start index) -> why the row fails from that start (tests: xfail(strict=True); README)
-XFAIL: dict[tuple[str, int], str] = {
-    ("hybrid-keypoints", 0): "2½D on ORB keypoints from (0.4, 0.5, -10°): times out at ~1.3 px "
-    "(the homography from noisy keypoints keeps the rotation estimate from settling)",
-}
+#: (empty: hybrid-keypoints start 0 timed out at ~1.3 px while the approach localized on the
+#: poster's keypoints alone, which left a lateral offset at the handoff; with the aligned
+#: homography every start converges, 6 of 6 seeds each)
+XFAIL: dict[tuple[str, int], str] = {}
