@@ -247,20 +247,26 @@ def _refine_quads(
     # points P + s nrm go straight into the float32 maps (x and y: the real and imaginary parts
     # of the complex sum, computed in float64 and rounded once, as astype would).
     sn = s.T[:, :, None] * nrm  # (K, M, 4) complex
-    mx = np.empty((K, M * 4 * n_samples), np.float32)
-    my = np.empty_like(mx)
-    np.add(P.real, sn.real[..., None], out=mx.reshape(K, M, 4, n_samples))
-    np.add(P.imag, sn.imag[..., None], out=my.reshape(K, M, 4, n_samples))
-    prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (K, M*4*n) uint8
+    pts = np.repeat(sn.reshape(K, M * 4), n_samples, axis=1)
+    pts += P.reshape(-1)
+    mxy = pts.astype(np.complex64).view(np.float32).reshape(K, M * 4 * n_samples, 2)
+    prof = cv2.remap(gray, mxy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (K, M*4*n) uint8
     off, ok = _crossings(prof.reshape(K, M, 4 * n_samples), R, ns, min_step=15.0)
     off = off.reshape(M, 4, n_samples)
     ok = ok.reshape(M, 4, n_samples)
-    good &= (ok.sum(axis=2) >= 5).all(axis=1)
-    E = P + off * nrm[..., None]  # edge points (M, 4, n); off = 0 where not ok
-    Ex, Ey = E.real, E.imag
-    cx, cy, lx, ly = _tls_lines(Ex, Ey, ok.astype(float))
+    cnt = np.add.reduce(ok, axis=2)  # (M, 4) valid profiles per side
+    good &= (cnt >= 5).all(axis=1)
+    # edge points P + off nrm (off = 0 where not ok) as x and y stacked (2, M, 4, n): one array
+    # op for both coordinates below (the same products and sums as on the complex points)
+    XY = np.multiply(
+        off, nrm.view(np.float64).reshape(M, 4, 1, 2).transpose(3, 0, 1, 2), out=np.empty((2, M, 4, n_samples))
+    )
+    XY += P.view(np.float64).reshape(M, 4, n_samples, 2).transpose(3, 0, 1, 2)
+    c, l, D = _tls_lines(XY, ok.astype(float))
     if robust:
-        cx, cy, lx, ly = _refit_without_outliers(Ex, Ey, ok, cx, cy, lx, ly)
+        c, l = _refit_without_outliers(XY, ok, cnt, c, l, D)
+    cx, cy = c
+    lx, ly = l
     # lines n . x = n . c; corner k: side (k-1 -> k) with side (k -> k+1), by Cramer's rule
     rhs = lx * cx + ly * cy
     a1, b1, c1 = lx[:, _PREV], ly[:, _PREV], rhs[:, _PREV]
@@ -287,24 +293,25 @@ def _unit_steps(n: int) -> np.ndarray:
     return v
 
 
-def _refit_without_outliers(Ex, Ey, ok, cx, cy, lx, ly):
+def _refit_without_outliers(XY, ok, cnt, c, l, D):
     """The lines fitted again without the crossings farther than 3 robust sigmas (>= 0.05 px)
-    from them, where that leaves at least 5 (else the first fit stands)."""
-    absr = np.abs((Ex - cx[..., None]) * lx[..., None] + (Ey - cy[..., None]) * ly[..., None])
+    from them, where that leaves at least 5 (else the first fit stands). ``XY`` (2, M, 4, n)
+    points, ``ok`` (M, 4, n) valid ones, ``cnt`` (M, 4) their number, ``c``, ``l`` (2, M, 4) the
+    lines and ``D`` (2, M, 4, n) the points relative to ``c``, as :func:`_tls_lines` returns."""
+    r = D * l[..., None]
+    absr = np.abs(np.add(r[0], r[1], out=r[0]))  # |(x - cx) lx + (y - cy) ly|
     # median of |r| over the valid profiles of each side (invalid ones sorted to the end)
-    srt = np.sort(np.where(ok, absr, np.inf), axis=2).reshape(-1, absr.shape[2])
-    cnt = ok.sum(axis=2)
-    c = cnt.reshape(-1)
-    rows = np.arange(len(c))
-    med = (0.5 * (srt[rows, np.maximum(c - 1, 0) // 2] + srt[rows, c // 2])).reshape(cnt.shape)
+    n = absr.shape[2]
+    srt = np.sort(np.where(ok, absr, np.inf), axis=2).reshape(-1)
+    first = _arange(0, srt.size, n).reshape(cnt.shape)  # each side's first in srt
+    med = 0.5 * (srt[first + np.maximum(cnt - 1, 0) // 2] + srt[first + cnt // 2])
     keep = ok & (absr <= np.maximum(3.0 * 1.4826 * med, 0.05)[..., None])
-    nk = keep.sum(axis=2)
+    nk = np.add.reduce(keep, axis=2)
     refit = (nk < cnt) & (nk >= 5)  # some outliers, enough left: fit again without them
     if refit.any():
-        c2x, c2y, l2x, l2y = _tls_lines(Ex, Ey, keep.astype(float))
-        cx, cy = np.where(refit, c2x, cx), np.where(refit, c2y, cy)
-        lx, ly = np.where(refit, l2x, lx), np.where(refit, l2y, ly)
-    return cx, cy, lx, ly
+        c2, l2, _ = _tls_lines(XY, keep.astype(float))
+        c, l = np.where(refit, c2, c), np.where(refit, l2, l)
+    return c, l
 
 
 _NEXT = np.array([1, 2, 3, 0])
@@ -314,35 +321,40 @@ _PREV = np.array([3, 0, 1, 2])
 def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: float):
     """Mid-level crossing nearest 0 of each profile (dark -> light), as ``edge_offsets``.
 
-    ``prof`` (K, M, r): sample j of the r profiles of each quad, at ``s = -half + step * j``
+    ``prof`` (K, M, r) uint8: sample j of the r profiles of each quad, at ``s = -half + step * j``
     [px], of which the first ``ns`` (M,) are distinct (the rest repeat the last one). The dark
     and light levels are the means of the first and last ``clip(ns // 4, 1, 3)`` samples.
     Returns (offset [px] (M, r), ok (M, r)); invalid offsets are 0.
     """
     K, M, r = prof.shape
-    k = np.minimum(np.maximum(ns // 4, 1), 3)
-    q = np.arange(M)[:, None]
-    w3 = (k[:, None] > _AR3) / k[:, None]  # (M, 3) weights of the 3 end samples
-    # (M, 3) the last k samples (entries past k carry weight 0: clipped to stay in the array)
-    tail = np.minimum(np.maximum(ns[:, None] - k[:, None] + _AR3, 0), (ns - 1)[:, None])
-    lo = np.einsum("mjr,mj->mr", np.ascontiguousarray(prof[:3].transpose(1, 0, 2)), w3)
-    hi = np.einsum("mjr,mj->mr", prof[tail, q], w3)
+    rows, lut_at = _end_samples(ns)
+    # dark and light levels: sum over the 3 end samples of sample * weight (1/k or 0), in that
+    # order, each product rounded (what einsum("mjr,mj->mr") computes: tests/vision/test__tags.py),
+    # the products looked up in a table of the 256 grey levels per (k, position)
+    v = _LEVEL_LUT[prof[rows, _arange(M)[:, None]] + lut_at]  # (M, 6, r)
+    lo = v[:, 0] + v[:, 1]
+    lo += v[:, 2]
+    hi = v[:, 3] + v[:, 4]
+    hi += v[:, 5]
     mid = 0.5 * (lo + hi)
-    # prof holds integers: prof > mid <=> prof > floor(mid) (0 <= mid <= 255), compared in int16
-    above = prof > np.floor(mid).astype(np.int16)
-    ch = above[1:] != above[:-1]  # (K-1, M, r): a change between samples j and j+1
+    # prof holds integers: prof > mid <=> prof > floor(mid) (0 <= mid <= 255), compared in uint8
+    above = prof > np.floor(mid).astype(np.uint8)
+    ch = np.not_equal(above[1:], above[:-1]).view(np.uint8)  # (K-1, M, r): 1 where j -> j+1 changes
     # the change nearest the profile centre: largest weight w = K - |j - centre| (float32), on a
-    # tie the smaller j; as one integer key per (quad, j), w * 2^29 + (63 - j), unique (w in
-    # [1, 64): its float32 ulp times 2^29 is >= 64; here w >= 5.5 and j <= 31, as K <= 33 and
-    # K >= 2 centre + 1) and 0 where there is no change
-    j = np.arange(K - 1)
-    centre = half / _PROFILE_STEP - 0.5
-    wgt = (K - np.abs(j[:, None] - centre)).astype(np.float32)  # (K-1, M) > 0
-    keys = (wgt.astype(np.float64) * 536870912.0).astype(np.int64) + (63 - j)[:, None]
-    best = (ch * keys[..., None]).max(axis=0)  # (M, r)
+    # tie the smaller j, as the rank of j in that order (stable sort: ties by j): key K-1 for the
+    # nearest, 1 for the farthest, 0 where there is no change; one element-wise maximum
+    j = _arange(K - 1)
+    wgt = (K - np.abs(j[:, None] - (half / _PROFILE_STEP - 0.5))).astype(np.float32)  # (K-1, M) > 0
+    order = np.argsort(-wgt, axis=0, kind="stable")  # (K-1, M): j by decreasing weight
+    keys = np.empty((K - 1, M), np.uint8)
+    keys[order, _arange(M)] = _arange(K - 1, 0, -1, np.uint8)[:, None]
+    np.multiply(ch, keys[..., None], out=ch)
+    best = np.maximum.reduce(ch, axis=0)  # (M, r) key of the chosen change
     crossed = best > 0
-    jj = np.where(crossed, 63 - (best & 63), 0)
-    flat = jj * (M * r) + np.arange(M * r).reshape(M, r)
+    j_of = np.zeros((K, M), int)  # key -> j (key 0: j = 0, no change)
+    j_of[1:] = order[::-1]
+    jj = j_of[best, _arange(M)[:, None]]
+    flat = jj * (M * r) + _arange(M * r).reshape(M, r)
     pf = prof.reshape(-1)
     p0 = pf[flat] - mid
     den = p0 - (pf[flat + M * r] - mid)  # non-zero where the profile crosses mid between j and j+1
@@ -352,21 +364,62 @@ def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: flo
     return off, ok
 
 
+#: ``_LEVEL_LUT[(k - 1) * 768 + t * 256 + p]``: grey level p times the weight of end sample t
+#: (0, 1, 2) in a mean of k (1, 2, 3) samples, ``p * ((t < k) / k)`` as numpy rounds it.
+_LEVEL_LUT = (
+    np.arange(256.0) * ((np.arange(3)[None, :, None] < np.arange(1, 4)[:, None, None]) / np.arange(1, 4)[:, None, None])
+).ravel()
+_ARANGES: dict[tuple, np.ndarray] = {}
+_END_SAMPLES: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _arange(*args) -> np.ndarray:
+    """``np.arange(*args)``, computed once per arguments (read-only)."""
+    a = _ARANGES.get(args)
+    if a is None:
+        a = np.arange(*args)
+        a.flags.writeable = False
+        a = _ARANGES.setdefault(args, a)
+    return a
+
+
+def _end_samples(ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For profiles of ``ns`` (M,) distinct samples: the rows (M, 6) of their first 3 and last 3
+    samples (the last ``k = clip(ns // 4, 1, 3)``, entries past k clipped to stay in the profile:
+    they carry weight 0) and the offsets (M, 6, 1) of their weights in ``_LEVEL_LUT``. Cached
+    per ``ns`` (the same quads give the same ``ns`` pass after pass)."""
+    key = ns.tobytes()
+    got = _END_SAMPLES.get(key)
+    if got is None:
+        k = np.minimum(np.maximum(ns // 4, 1), 3)
+        rows = np.empty((len(ns), 6), int)
+        rows[:, :3] = _AR3
+        rows[:, 3:] = np.minimum(np.maximum(ns[:, None] - k[:, None] + _AR3, 0), (ns - 1)[:, None])
+        lut_at = ((k - 1)[:, None] * 768 + np.tile(_AR3 * 256, 2))[..., None]
+        if len(_END_SAMPLES) > 256:
+            _END_SAMPLES.clear()
+        got = _END_SAMPLES.setdefault(key, (rows, lut_at))
+    return got
+
+
 _AR3 = np.arange(3)
 
 
-def _tls_lines(Ex: np.ndarray, Ey: np.ndarray, w: np.ndarray):
-    """Weighted total-least-squares lines through points (Ex, Ey) (..., n): centre (cx, cy) and
-    unit normal (lx, ly), each (...,). The normal is the minor axis of the 2x2 scatter matrix,
-    in closed form (the major axis has angle ``atan2(2 Sxy, Sxx - Syy) / 2``)."""
-    ws = np.maximum(w.sum(axis=-1), 1e-300)
-    cx = (w * Ex).sum(axis=-1) / ws
-    cy = (w * Ey).sum(axis=-1) / ws
-    Dx = Ex - cx[..., None]
-    Dy = Ey - cy[..., None]
-    wDx = w * Dx
-    sxx = (wDx * Dx).sum(axis=-1)
-    syy = (w * Dy * Dy).sum(axis=-1)
-    sxy = (wDx * Dy).sum(axis=-1)
+def _tls_lines(XY: np.ndarray, w: np.ndarray):
+    """Weighted total-least-squares lines through points ``XY`` (2, ..., n) (x and y stacked),
+    weights ``w`` (..., n): centre ``c`` and unit normal ``l`` (2, ...), and the points relative
+    to the centre ``D`` (2, ..., n). The normal is the minor axis of the 2x2 scatter matrix, in
+    closed form (the major axis has angle ``atan2(2 Sxy, Sxx - Syy) / 2``)."""
+    ws = np.maximum(np.add.reduce(w, axis=-1), 1e-300)
+    c = np.add.reduce(w * XY, axis=-1) / ws
+    D = XY - c[..., None]
+    wD = w * D
+    S = np.empty((3, *w.shape))  # w dx dx, w dy dy, w dx dy
+    np.multiply(wD, D, out=S[:2])
+    np.multiply(wD[0], D[1], out=S[2])
+    sxx, syy, sxy = np.add.reduce(S, axis=-1)
     th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    return cx, cy, -np.sin(th), np.cos(th)
+    l = np.empty_like(c)
+    np.negative(np.sin(th), out=l[0])
+    np.cos(th, out=l[1])
+    return c, l, D
