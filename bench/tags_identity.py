@@ -8,7 +8,8 @@ each on the robot's approach (0.4-1.65 m before the goal, lateral and heading of
 seeded) and blurred (sigma 1.2 px): ``2 * 3 * N`` grey images. ``detect_tags`` of this tree and
 of ``DIR`` (its ``vision/_tags.py`` loaded beside ours as ``vservo.vision._tags_base``; the images
 are grey already, so only the tag code differs) run on each; the ids must be equal and the
-corners identical (maximum difference exactly 0.0): exit status 1 otherwise.
+corners identical (maximum difference exactly 0.0), and so the corners ``refine_quad_edges``
+gives from each image's first two tags shifted by 0.4 px: exit status 1 otherwise.
 
 Timing: the first 8 ``tags`` views (as ``bench/peers/tags.py``), per image, alternating rounds of
 this tree's ``detect_tags``, the base's, and ``cv2.aruco.ArucoDetector`` with the same dictionary
@@ -91,6 +92,10 @@ def main(argv=None) -> int:
         n_tags += len(a.ids)
         if len(a.ids):
             maxdiff = max(maxdiff, float(np.abs(a.corners_px - b.corners_px).max()))
+        for quad in b.corners_px[:2]:  # the public one-quad refinement, from a shifted start
+            qa = ours.refine_quad_edges(gray, quad + 0.4)
+            qb = base.refine_quad_edges(gray, quad + 0.4)
+            maxdiff = max(maxdiff, float(np.abs(qa - qb).max()))
     same = not bad and maxdiff == 0.0
     print(f"identity: {len(views)} views, {n_tags} tags, ids equal: {not bad}, max |corner difference| {maxdiff!r} px")
     for line in bad:

@@ -168,37 +168,36 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
     ndarray (4, 2)
         Refined corners [px]; the input is returned unchanged where a side cannot be fitted.
     """
-    q = np.asarray(quad_px, float).reshape(1, 4, 2)
-    return _refine_quads(as_gray(gray), q, cells, n_samples)[0]
+    q = np.ascontiguousarray(np.asarray(quad_px, float).reshape(1, 4, 2))
+    return _refine_pass(as_gray(gray), q, cells, n_samples)[0][0]
 
 
 #: Sampling step along the edge profiles [px] (the crossing is interpolated linearly between
-#: samples), as ``edge_offsets``' default.
+#: samples), as ``edge_offsets``' default. A power of 2: ``2 R / step`` is then ``(2 / step) R``
+#: exactly (the number of samples below).
 _PROFILE_STEP = 0.25
+_SAMPLES_PER_PX = 2.0 / _PROFILE_STEP
 
 
 def _refine_edges_iterated(gray: np.ndarray, quads: np.ndarray, cells: int, passes: int = 3) -> np.ndarray:
-    """:func:`_refine_quads` repeated (the profiles re-centred on the refined sides) until the
+    """:func:`_refine_pass` repeated (the profiles re-centred on the refined sides) until the
     corners move < 0.05 px, at most ``passes`` times; a quad whose corners ran more than
     ``max(3, 0.8 cell)`` px from OpenCV's keeps OpenCV's. All quads of an image are processed
     together (the per-quad loop of the former implementation, same results)."""
     q0 = np.array(quads, float).reshape(-1, 4, 2)
-    q = q0.copy()
-    idx = np.arange(len(q))  # the quads still moving
-    for k in range(passes):
+    q, moving = _refine_pass(gray, q0, cells, _PROFILES_PER_SIDE)  # first pass: all, no gather
+    idx = np.flatnonzero(moving)  # the quads still moving
+    for _ in range(passes - 1):
         if not len(idx):
             break
-        qa = q if k == 0 else q[idx]  # first pass: all of them, no gather
-        q1 = _refine_quads(gray, qa, cells, _PROFILES_PER_SIDE)
-        d = q1 - qa
-        moved = np.hypot(d[..., 0], d[..., 1]).max(axis=1)
+        q1, moving = _refine_pass(gray, q[idx], cells, _PROFILES_PER_SIDE)
         q[idx] = q1
-        idx = idx[~(moved < 0.05)]
+        idx = idx[moving]
     # np.linalg.norm's arithmetic (sqrt of the sum of squares) without its wrapper; mean = sum / 4
     d0 = q0 - q0[:, _NEXT]
-    cell = np.sqrt((d0 * d0).sum(axis=2)).sum(axis=1) / 4 / cells
+    cell = np.add.reduce(np.sqrt(np.add.reduce(d0 * d0, axis=2)), axis=1) / 4 / cells
     d = q - q0
-    ran = np.sqrt((d * d).sum(axis=2)).max(axis=1) > np.maximum(3.0, 0.8 * cell)
+    ran = np.maximum.reduce(np.sqrt(np.add.reduce(d * d, axis=2)), axis=1) > np.maximum(3.0, 0.8 * cell)
     q[ran] = q0[ran]  # refinement ran away: keep OpenCV's corners
     return q
 
@@ -207,78 +206,89 @@ def _refine_edges_iterated(gray: np.ndarray, quads: np.ndarray, cells: int, pass
 _PROFILES_PER_SIDE = 24
 
 
-def _refine_quads(
-    gray: np.ndarray, quads: np.ndarray, cells: int, n_samples: int = 40, robust: bool = True
-) -> np.ndarray:
-    """One refinement pass of M quads (M, 4, 2), vectorised over quads, sides and profiles.
+def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, robust: bool = True):
+    """One refinement pass of M quads ``q`` (M, 4, 2) C-contiguous float, vectorised over quads,
+    sides and profiles.
 
     Per side: ``n_samples`` profiles across it (bilinear, one ``cv2.remap`` for the image),
     the mid-level crossing of each (dark inside -> light outside), a total-least-squares line
     through the crossings (with ``robust``: one outlier-rejection pass), and the corners as
     intersections of adjacent lines. A quad keeps its input corners where a side is under
     4 px, has fewer than 5 valid profiles, or the new corners move more than
-    ``max(3, 0.8 cell)`` px. Points are complex numbers ``x + iy`` here.
+    ``max(3, 0.8 cell)`` px. Points are complex numbers ``x + iy`` (or x and y stacked) here.
+
+    Returns the corners (M, 4, 2) and which quads moved by 0.05 px or more (M,) bool.
     """
-    q = np.ascontiguousarray(quads, dtype=float)
     M = len(q)
     if M == 0:
-        return q.copy()
+        return q.copy(), np.zeros(0, bool)
     # Fewest numpy calls: each costs microseconds on these small arrays, more than the arithmetic
-    # (mean -> sum / 4 and clip -> minimum/maximum below give the same values, faster).
+    # (mean -> sum / 4 and clip -> minimum/maximum below give the same values, faster; the
+    # reductions are the ufuncs' own, without the ndarray-method wrappers).
     z = q.view(np.complex128)[..., 0]  # (M, 4) corners x + iy, a view; side k runs from corner k to k+1
     e = z[:, _NEXT] - z
     L = np.abs(e)
-    side = L.sum(axis=1) / 4
+    side = np.add.reduce(L, axis=1) / 4
     R = np.minimum(np.maximum(0.7 * side / cells, 1.0), 4.0)  # profile half-length per quad [px]
-    good = (L >= 4).all(axis=1)
+    good = np.logical_and.reduce(L >= 4, axis=1)
     L = np.maximum(L, 1e-9)
     nrm = -1j * e / L  # (dy, -dx): a unit normal, flipped below to point outwards
-    inward = (np.conj(nrm) * (z + 0.5 * e - z.sum(axis=1, keepdims=True) / 4)).real < 0
+    inward = (np.conj(nrm) * (z + 0.5 * e - np.add.reduce(z, axis=1, keepdims=True) / 4)).real < 0
     nrm *= _FLIP[inward.view(np.uint8)]
     m = np.minimum(0.15, 1.5 * R[:, None] / L + 0.05)[..., None]  # (M, 4, 1) margins at the side ends
     P = z[..., None] + e[..., None] * (m + (1.0 - 2.0 * m) * _unit_steps(n_samples))
-    # profiles: s = -R + step * j (as edge_offsets: np.arange(-R, R, step)); past a quad's own
-    # ns samples they repeat its last one, so no crossing can appear there
-    ns = np.floor(2.0 * R / _PROFILE_STEP + 1e-9).astype(int) + 1
-    K = int(ns.max())
-    s = -R[:, None] + _PROFILE_STEP * np.minimum(np.arange(K), (ns - 1)[:, None])  # (M, K)
+    # profiles: s = -R + step * j (as edge_offsets: np.arange(-R, R, step), ns = floor(2 R / step
+    # + 1e-9) + 1 samples, the floor a truncation as R > 0); past a quad's own ns samples they
+    # repeat its last one, so no crossing can appear there
+    sampling = _sampling((_SAMPLES_PER_PX * R + 1e-9).astype(int))
+    sT = sampling[3] - R  # (K, M) s, transposed
+    K = len(sT)
     # Sample-major layout (K, M, 4, n): the search along a profile is then a reduction over the
     # first axis, element-wise over all profiles at once (no loop over profiles in numpy). The
-    # points P + s nrm go straight into the float32 maps (x and y: the real and imaginary parts
-    # of the complex sum, computed in float64 and rounded once, as astype would).
-    sn = s.T[:, :, None] * nrm  # (K, M, 4) complex
-    pts = np.repeat(sn.reshape(K, M * 4), n_samples, axis=1)
+    # points P + s nrm, summed in complex128 and rounded once to complex64: the float32 x, y
+    # pairs of one map (as astype would round the real and imaginary parts).
+    pts = (sT[:, :, None] * nrm).reshape(K, M * 4).repeat(n_samples, axis=1)
     pts += P.reshape(-1)
     mxy = pts.astype(np.complex64).view(np.float32).reshape(K, M * 4 * n_samples, 2)
     prof = cv2.remap(gray, mxy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (K, M*4*n) uint8
-    off, ok = _crossings(prof.reshape(K, M, 4 * n_samples), R, ns, min_step=15.0)
+    off, ok = _crossings_at(prof.reshape(K, M, 4 * n_samples), R, sampling, 15.0)
     off = off.reshape(M, 4, n_samples)
     ok = ok.reshape(M, 4, n_samples)
     cnt = np.add.reduce(ok, axis=2)  # (M, 4) valid profiles per side
-    good &= (cnt >= 5).all(axis=1)
+    good &= np.logical_and.reduce(cnt >= 5, axis=1)
     # edge points P + off nrm (off = 0 where not ok) as x and y stacked (2, M, 4, n): one array
     # op for both coordinates below (the same products and sums as on the complex points)
     XY = np.multiply(
         off, nrm.view(np.float64).reshape(M, 4, 1, 2).transpose(3, 0, 1, 2), out=np.empty((2, M, 4, n_samples))
     )
     XY += P.view(np.float64).reshape(M, 4, n_samples, 2).transpose(3, 0, 1, 2)
-    c, l, D = _tls_lines(XY, ok.astype(float))
+    # G: the line normals (lx, ly) of the sides (k -> k+1) in rows 1, 2 and those of the sides
+    # (k-1 -> k), (a1, b1), in rows 3, 4, b1 again in row 0: each product below is then one
+    # array op on slices (the pairs it needs are adjacent rows)
+    G = np.empty((5, M, 4))
+    l = G[1:3]
+    c, D = _tls_lines(XY, ok.astype(float), cnt, l)
     if robust:
-        c, l = _refit_without_outliers(XY, ok, cnt, c, l, D)
-    cx, cy = c
-    lx, ly = l
+        _refit_without_outliers(XY, ok, cnt, c, l, D)
     # lines n . x = n . c; corner k: side (k-1 -> k) with side (k -> k+1), by Cramer's rule
-    rhs = lx * cx + ly * cy
-    a1, b1, c1 = lx[:, _PREV], ly[:, _PREV], rhs[:, _PREV]
-    det = a1 * ly - lx * b1
-    good &= (np.abs(det) >= 1e-12).all(axis=1)
+    lc = l * c
+    rr = np.empty((2, M, 4))  # c1, rhs: n . c of the sides (k-1 -> k) and (k -> k+1)
+    np.add(lc[0], lc[1], out=rr[1])
+    rr[1].take(_PREV, axis=1, out=rr[0], mode="clip")
+    l.take(_PREV, axis=2, out=G[3:5], mode="clip")
+    G[0] = G[4]
+    u = G[2:0:-1] * G[3::-3]  # ly a1, lx b1
+    det = np.subtract(u[0], u[1], out=u[0])
+    good &= np.logical_and.reduce(np.abs(det) >= 1e-12, axis=1)
     det[det == 0] = 1.0
+    num = rr * G[2:4]  # c1 ly, rhs a1
+    num -= rr[::-1] * G[0:2]  # - rhs b1, - c1 lx
     out = np.empty_like(q)
-    ox = np.divide(c1 * ly - rhs * b1, det, out=out[..., 0])
-    oy = np.divide(a1 * rhs - lx * c1, det, out=out[..., 1])
-    moved = np.hypot(ox - q[..., 0], oy - q[..., 1]).max(axis=1)
+    outT = np.divide(num, det, out=out.transpose(2, 0, 1))  # x, y of the corners (2, M, 4)
+    d = np.subtract(outT, q.transpose(2, 0, 1), out=num)
+    moved = np.maximum.reduce(np.hypot(d[0], d[1]), axis=1)
     good &= np.isfinite(moved) & (moved <= np.maximum(3.0, 0.8 * side / cells))
-    return np.where(good[:, None, None], out, q)
+    return np.where(good[:, None, None], out, q), good & ~(moved < 0.05)
 
 
 _FLIP = np.array([1.0, -1.0])  # by "points inwards" (False, True)
@@ -293,27 +303,31 @@ def _unit_steps(n: int) -> np.ndarray:
     return v
 
 
-def _refit_without_outliers(XY, ok, cnt, c, l, D):
-    """The lines fitted again without the crossings farther than 3 robust sigmas (>= 0.05 px)
-    from them, where that leaves at least 5 (else the first fit stands). ``XY`` (2, M, 4, n)
-    points, ``ok`` (M, 4, n) valid ones, ``cnt`` (M, 4) their number, ``c``, ``l`` (2, M, 4) the
-    lines and ``D`` (2, M, 4, n) the points relative to ``c``, as :func:`_tls_lines` returns."""
+def _refit_without_outliers(XY, ok, cnt, c, l, D) -> None:
+    """The lines ``c``, ``l`` (2, M, 4) fitted again, in place, without the crossings farther
+    than 3 robust sigmas (>= 0.05 px) from them, where that leaves at least 5 (else the first
+    fit stands). ``XY`` (2, M, 4, n) points, ``ok`` (M, 4, n) the valid ones, ``cnt`` (M, 4)
+    their number, ``D`` (2, M, 4, n) the points relative to ``c``, as :func:`_tls_lines` gives."""
     r = D * l[..., None]
     absr = np.abs(np.add(r[0], r[1], out=r[0]))  # |(x - cx) lx + (y - cy) ly|
-    # median of |r| over the valid profiles of each side (invalid ones sorted to the end)
+    # median of |r| over the valid profiles of each side (invalid ones sorted to the end); a
+    # side without any (cnt 0) has keep all False whatever its median
     n = absr.shape[2]
     srt = np.sort(np.where(ok, absr, np.inf), axis=2).reshape(-1)
-    first = _arange(0, srt.size, n).reshape(cnt.shape)  # each side's first in srt
-    med = 0.5 * (srt[first + np.maximum(cnt - 1, 0) // 2] + srt[first + cnt // 2])
+    at = (cnt + _LOWER_UPPER) // 2 + _arange(0, srt.size, n).reshape(cnt.shape)  # (2, M, 4)
+    v = srt[at]
+    med = 0.5 * (v[0] + v[1])
     keep = ok & (absr <= np.maximum(3.0 * 1.4826 * med, 0.05)[..., None])
     nk = np.add.reduce(keep, axis=2)
     refit = (nk < cnt) & (nk >= 5)  # some outliers, enough left: fit again without them
-    if refit.any():
-        c2, l2, _ = _tls_lines(XY, keep.astype(float))
-        c, l = np.where(refit, c2, c), np.where(refit, l2, l)
-    return c, l
+    if np.logical_or.reduce(refit, axis=None):
+        l2 = np.empty_like(l)
+        c2, _ = _tls_lines(XY, keep.astype(float), nk, l2)
+        np.copyto(c, c2, where=refit)
+        np.copyto(l, l2, where=refit)
 
 
+_LOWER_UPPER = np.array([-1, 0]).reshape(2, 1, 1)  # (cnt - 1) // 2, cnt // 2: the middle ones
 _NEXT = np.array([1, 2, 3, 0])
 _PREV = np.array([3, 0, 1, 2])
 
@@ -326,12 +340,18 @@ def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: flo
     and light levels are the means of the first and last ``clip(ns // 4, 1, 3)`` samples.
     Returns (offset [px] (M, r), ok (M, r)); invalid offsets are 0.
     """
+    return _crossings_at(prof, half, _sampling(ns - 1), min_step)
+
+
+def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step: float):
+    """:func:`_crossings` with the constants of its ``ns`` from :func:`_sampling`."""
     K, M, r = prof.shape
-    rows, lut_at = _end_samples(ns)
+    _, rows, lut_at, _ = sampling
+    at_m = _arange(M)[:, None]
     # dark and light levels: sum over the 3 end samples of sample * weight (1/k or 0), in that
     # order, each product rounded (what einsum("mjr,mj->mr") computes: tests/vision/test__tags.py),
     # the products looked up in a table of the 256 grey levels per (k, position)
-    v = _LEVEL_LUT[prof[rows, _arange(M)[:, None]] + lut_at]  # (M, 6, r)
+    v = _LEVEL_LUT[prof[rows, at_m] + lut_at]  # (M, 6, r)
     lo = v[:, 0] + v[:, 1]
     lo += v[:, 2]
     hi = v[:, 3] + v[:, 4]
@@ -353,7 +373,7 @@ def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: flo
     crossed = best > 0
     j_of = np.zeros((K, M), int)  # key -> j (key 0: j = 0, no change)
     j_of[1:] = order[::-1]
-    jj = j_of[best, _arange(M)[:, None]]
+    jj = j_of[best, at_m]
     flat = jj * (M * r) + _arange(M * r).reshape(M, r)
     pf = prof.reshape(-1)
     p0 = pf[flat] - mid
@@ -370,7 +390,7 @@ _LEVEL_LUT = (
     np.arange(256.0) * ((np.arange(3)[None, :, None] < np.arange(1, 4)[:, None, None]) / np.arange(1, 4)[:, None, None])
 ).ravel()
 _ARANGES: dict[tuple, np.ndarray] = {}
-_END_SAMPLES: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+_SAMPLING: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
 def _arange(*args) -> np.ndarray:
@@ -383,34 +403,45 @@ def _arange(*args) -> np.ndarray:
     return a
 
 
-def _end_samples(ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For profiles of ``ns`` (M,) distinct samples: the rows (M, 6) of their first 3 and last 3
-    samples (the last ``k = clip(ns // 4, 1, 3)``, entries past k clipped to stay in the profile:
-    they carry weight 0) and the offsets (M, 6, 1) of their weights in ``_LEVEL_LUT``. Cached
-    per ``ns`` (the same quads give the same ``ns`` pass after pass)."""
-    key = ns.tobytes()
-    got = _END_SAMPLES.get(key)
+def _sampling(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What depends only on the profiles' numbers of distinct samples ``ns = t + 1`` (M,), cached
+    per ``t`` (the same quads give the same ``ns`` pass after pass), read-only:
+
+    - ``ns`` (M,);
+    - the rows (M, 6) of their first 3 and last 3 samples (the last ``k = clip(ns // 4, 1, 3)``;
+      entries past k clipped to stay in the profile: they carry weight 0);
+    - the offsets (M, 6, 1) of the weights of those samples in ``_LEVEL_LUT``;
+    - the sample positions relative to ``-half``, transposed (K, M): ``step * min(j, ns - 1)``
+      for ``j < K = max(ns)`` (past its ``ns`` a profile repeats its last sample).
+    """
+    key = t.tobytes()
+    got = _SAMPLING.get(key)
     if got is None:
+        ns = t + 1
         k = np.minimum(np.maximum(ns // 4, 1), 3)
         rows = np.empty((len(ns), 6), int)
         rows[:, :3] = _AR3
         rows[:, 3:] = np.minimum(np.maximum(ns[:, None] - k[:, None] + _AR3, 0), (ns - 1)[:, None])
         lut_at = ((k - 1)[:, None] * 768 + np.tile(_AR3 * 256, 2))[..., None]
-        if len(_END_SAMPLES) > 256:
-            _END_SAMPLES.clear()
-        got = _END_SAMPLES.setdefault(key, (rows, lut_at))
+        stepsT = np.ascontiguousarray((_PROFILE_STEP * np.minimum(np.arange(int(ns.max())), (ns - 1)[:, None])).T)
+        for a in (ns, rows, lut_at, stepsT):
+            a.flags.writeable = False
+        if len(_SAMPLING) > 256:
+            _SAMPLING.clear()
+        got = _SAMPLING.setdefault(key, (ns, rows, lut_at, stepsT))
     return got
 
 
 _AR3 = np.arange(3)
 
 
-def _tls_lines(XY: np.ndarray, w: np.ndarray):
+def _tls_lines(XY: np.ndarray, w: np.ndarray, count: np.ndarray, l_out: np.ndarray):
     """Weighted total-least-squares lines through points ``XY`` (2, ..., n) (x and y stacked),
-    weights ``w`` (..., n): centre ``c`` and unit normal ``l`` (2, ...), and the points relative
-    to the centre ``D`` (2, ..., n). The normal is the minor axis of the 2x2 scatter matrix, in
-    closed form (the major axis has angle ``atan2(2 Sxy, Sxx - Syy) / 2``)."""
-    ws = np.maximum(np.add.reduce(w, axis=-1), 1e-300)
+    weights ``w`` (..., n) of 0 and 1, ``count`` (...) their sums: returns the centres ``c``
+    (2, ...) and the points relative to them ``D`` (2, ..., n), and writes the unit normals into
+    ``l_out`` (2, ...). The normal is the minor axis of the 2x2 scatter matrix, in closed form
+    (the major axis has angle ``atan2(2 Sxy, Sxx - Syy) / 2``)."""
+    ws = np.maximum(count, 1e-300)  # the sum of the weights (whole numbers: exact either way)
     c = np.add.reduce(w * XY, axis=-1) / ws
     D = XY - c[..., None]
     wD = w * D
@@ -419,7 +450,6 @@ def _tls_lines(XY: np.ndarray, w: np.ndarray):
     np.multiply(wD[0], D[1], out=S[2])
     sxx, syy, sxy = np.add.reduce(S, axis=-1)
     th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    l = np.empty_like(c)
-    np.negative(np.sin(th), out=l[0])
-    np.cos(th, out=l[1])
-    return c, l, D
+    np.negative(np.sin(th), out=l_out[0])
+    np.cos(th, out=l_out[1])
+    return c, D
