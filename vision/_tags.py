@@ -226,7 +226,7 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     # (mean -> sum / 4 and clip -> minimum/maximum below give the same values, faster; the
     # reductions are the ufuncs' own, without the ndarray-method wrappers).
     z = q.view(np.complex128)[..., 0]  # (M, 4) corners x + iy, a view; side k runs from corner k to k+1
-    e = z[:, _NEXT] - z
+    e = z.take(_NEXT, axis=1) - z
     L = np.abs(e)
     side = np.add.reduce(L, axis=1) / 4
     R = np.minimum(np.maximum(0.7 * side / cells, 1.0), 4.0)  # profile half-length per quad [px]
@@ -234,13 +234,13 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     L = np.maximum(L, 1e-9)
     nrm = -1j * e / L  # (dy, -dx): a unit normal, flipped below to point outwards
     inward = (np.conj(nrm) * (z + 0.5 * e - np.add.reduce(z, axis=1, keepdims=True) / 4)).real < 0
-    nrm *= _FLIP[inward.view(np.uint8)]
+    np.negative(nrm, out=nrm, where=inward)
     m = np.minimum(0.15, 1.5 * R[:, None] / L + 0.05)[..., None]  # (M, 4, 1) margins at the side ends
     P = z[..., None] + e[..., None] * (m + (1.0 - 2.0 * m) * _unit_steps(n_samples))
     # profiles: s = -R + step * j (as edge_offsets: np.arange(-R, R, step), ns = floor(2 R / step
     # + 1e-9) + 1 samples, the floor a truncation as R > 0); past a quad's own ns samples they
     # repeat its last one, so no crossing can appear there
-    sampling = _sampling((_SAMPLES_PER_PX * R + 1e-9).astype(int))
+    sampling = _sampling((_SAMPLES_PER_PX * R + 1e-9).astype(int), 4 * n_samples)
     sT = sampling[3] - R  # (K, M) s, transposed
     K = len(sT)
     # Sample-major layout (K, M, 4, n): the search along a profile is then a reduction over the
@@ -249,7 +249,7 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     # pairs of one map (as astype would round the real and imaginary parts).
     pts = (sT[:, :, None] * nrm).reshape(K, M * 4).repeat(n_samples, axis=1)
     pts += P.reshape(-1)
-    mxy = pts.astype(np.complex64).view(np.float32).reshape(K, M * 4 * n_samples, 2)
+    mxy = pts.astype(np.complex64).view(np.float32).reshape(1, K * M * 4 * n_samples, 2)  # one row: a little faster
     prof = cv2.remap(gray, mxy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (K, M*4*n) uint8
     off, ok = _crossings_at(prof.reshape(K, M, 4 * n_samples), R, sampling, 15.0)
     off = off.reshape(M, 4, n_samples)
@@ -291,7 +291,6 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     return np.where(good[:, None, None], out, q), good & ~(moved < 0.05)
 
 
-_FLIP = np.array([1.0, -1.0])  # by "points inwards" (False, True)
 _UNIT_STEPS: dict[int, np.ndarray] = {}
 
 
@@ -313,9 +312,11 @@ def _refit_without_outliers(XY, ok, cnt, c, l, D) -> None:
     # median of |r| over the valid profiles of each side (invalid ones sorted to the end); a
     # side without any (cnt 0) has keep all False whatever its median
     n = absr.shape[2]
-    srt = np.sort(np.where(ok, absr, np.inf), axis=2).reshape(-1)
+    srt = np.where(ok, absr, np.inf)
+    srt.sort(axis=2)
+    srt = srt.reshape(-1)
     at = (cnt + _LOWER_UPPER) // 2 + _arange(0, srt.size, n).reshape(cnt.shape)  # (2, M, 4)
-    v = srt[at]
+    v = srt.take(at)
     med = 0.5 * (v[0] + v[1])
     keep = ok & (absr <= np.maximum(3.0 * 1.4826 * med, 0.05)[..., None])
     nk = np.add.reduce(keep, axis=2)
@@ -340,46 +341,43 @@ def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: flo
     and light levels are the means of the first and last ``clip(ns // 4, 1, 3)`` samples.
     Returns (offset [px] (M, r), ok (M, r)); invalid offsets are 0.
     """
-    return _crossings_at(prof, half, _sampling(ns - 1), min_step)
+    return _crossings_at(prof, half, _sampling(ns - 1, prof.shape[2]), min_step)
 
 
 def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step: float):
     """:func:`_crossings` with the constants of its ``ns`` from :func:`_sampling`."""
     K, M, r = prof.shape
-    _, rows, lut_at, _ = sampling
-    at_m = _arange(M)[:, None]
+    _, ends_at, lut_at, _ = sampling
+    pf = prof.reshape(-1)
     # dark and light levels: sum over the 3 end samples of sample * weight (1/k or 0), in that
     # order, each product rounded (what einsum("mjr,mj->mr") computes: tests/vision/test__tags.py),
-    # the products looked up in a table of the 256 grey levels per (k, position)
-    v = _LEVEL_LUT[prof[rows, at_m] + lut_at]  # (M, 6, r)
-    lo = v[:, 0] + v[:, 1]
-    lo += v[:, 2]
-    hi = v[:, 3] + v[:, 4]
-    hi += v[:, 5]
-    mid = 0.5 * (lo + hi)
-    # prof holds integers: prof > mid <=> prof > floor(mid) (0 <= mid <= 255), compared in uint8
-    above = prof > np.floor(mid).astype(np.uint8)
+    # the products looked up in a table of the 256 grey levels per (k, position); a reduction
+    # over an outer axis adds in order
+    lohi = np.add.reduce(_LEVEL_LUT.take(pf.take(ends_at) + lut_at), axis=2)  # (M, 2, r) lo, hi
+    mid = 0.5 * np.add.reduce(lohi, axis=1)
+    # prof holds integers: prof > mid <=> prof > floor(mid) (0 <= mid <= 255, the floor a
+    # truncation), compared in uint8
+    above = prof > mid.astype(np.uint8)
     ch = np.not_equal(above[1:], above[:-1]).view(np.uint8)  # (K-1, M, r): 1 where j -> j+1 changes
     # the change nearest the profile centre: largest weight w = K - |j - centre| (float32), on a
     # tie the smaller j, as the rank of j in that order (stable sort: ties by j): key K-1 for the
     # nearest, 1 for the farthest, 0 where there is no change; one element-wise maximum
-    j = _arange(K - 1)
-    wgt = (K - np.abs(j[:, None] - (half / _PROFILE_STEP - 0.5))).astype(np.float32)  # (K-1, M) > 0
-    order = np.argsort(-wgt, axis=0, kind="stable")  # (K-1, M): j by decreasing weight
-    keys = np.empty((K - 1, M), np.uint8)
-    keys[order, _arange(M)] = _arange(K - 1, 0, -1, np.uint8)[:, None]
-    np.multiply(ch, keys[..., None], out=ch)
+    wgt = (K - np.abs(_arange(K - 1) - (half / _PROFILE_STEP - 0.5)[:, None])).astype(np.float32)  # (M, K-1)
+    order = np.negative(wgt, out=wgt).argsort(axis=1, kind="stable")  # (M, K-1): j by decreasing weight
+    at_m = _arange(M)[:, None]
+    keys = np.empty((M, K - 1), np.uint8)
+    keys[at_m, order] = _arange(K - 1, 0, -1, np.uint8)
+    np.multiply(ch, keys.T[..., None], out=ch)
     best = np.maximum.reduce(ch, axis=0)  # (M, r) key of the chosen change
     crossed = best > 0
-    j_of = np.zeros((K, M), int)  # key -> j (key 0: j = 0, no change)
-    j_of[1:] = order[::-1]
-    jj = j_of[best, at_m]
+    j_of = np.zeros((M, K), int)  # key -> j (key 0: j = 0, no change)
+    j_of[:, 1:] = order[:, ::-1]
+    jj = j_of.reshape(-1).take(best + _arange(0, M * K, K)[:, None])
     flat = jj * (M * r) + _arange(M * r).reshape(M, r)
-    pf = prof.reshape(-1)
-    p0 = pf[flat] - mid
-    den = p0 - (pf[flat + M * r] - mid)  # non-zero where the profile crosses mid between j and j+1
-    off = -half[:, None] + _PROFILE_STEP * (jj + p0 / np.where(crossed, den, 1.0))
-    ok = ((hi - lo) > min_step) & crossed & (np.abs(off) < half[:, None])
+    p0 = pf.take(flat) - mid
+    den = p0 - (pf.take(flat + M * r) - mid)  # non-zero where the profile crosses mid between j and j+1
+    off = _PROFILE_STEP * (jj + p0 / np.where(crossed, den, 1.0)) - half[:, None]
+    ok = ((lohi[:, 1] - lohi[:, 0]) > min_step) & crossed & (np.abs(off) < half[:, None])
     off[~ok] = 0.0
     return off, ok
 
@@ -390,7 +388,7 @@ _LEVEL_LUT = (
     np.arange(256.0) * ((np.arange(3)[None, :, None] < np.arange(1, 4)[:, None, None]) / np.arange(1, 4)[:, None, None])
 ).ravel()
 _ARANGES: dict[tuple, np.ndarray] = {}
-_SAMPLING: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+_SAMPLING: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
 def _arange(*args) -> np.ndarray:
@@ -403,32 +401,37 @@ def _arange(*args) -> np.ndarray:
     return a
 
 
-def _sampling(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """What depends only on the profiles' numbers of distinct samples ``ns = t + 1`` (M,), cached
-    per ``t`` (the same quads give the same ``ns`` pass after pass), read-only:
+def _sampling(t: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What depends only on the profiles' numbers of distinct samples ``ns = t + 1`` (M,) and
+    the number of profiles per quad ``r``, cached (the same quads give the same ``ns`` pass
+    after pass), read-only:
 
     - ``ns`` (M,);
-    - the rows (M, 6) of their first 3 and last 3 samples (the last ``k = clip(ns // 4, 1, 3)``;
-      entries past k clipped to stay in the profile: they carry weight 0);
-    - the offsets (M, 6, 1) of the weights of those samples in ``_LEVEL_LUT``;
+    - the indices (M, 2, 3, r) in the flat (K, M, r) profiles of their first 3 and last 3
+      samples (the last ``k = clip(ns // 4, 1, 3)``; entries past k clipped to stay in the
+      profile: they carry weight 0);
+    - the offsets (M, 2, 3, 1) of the weights of those samples in ``_LEVEL_LUT``;
     - the sample positions relative to ``-half``, transposed (K, M): ``step * min(j, ns - 1)``
       for ``j < K = max(ns)`` (past its ``ns`` a profile repeats its last sample).
     """
-    key = t.tobytes()
+    key = (t.tobytes(), r)
     got = _SAMPLING.get(key)
     if got is None:
         ns = t + 1
+        M = len(ns)
         k = np.minimum(np.maximum(ns // 4, 1), 3)
-        rows = np.empty((len(ns), 6), int)
+        rows = np.empty((M, 6), int)
         rows[:, :3] = _AR3
         rows[:, 3:] = np.minimum(np.maximum(ns[:, None] - k[:, None] + _AR3, 0), (ns - 1)[:, None])
+        ends_at = (rows * (M * r) + np.arange(M)[:, None] * r)[..., None] + np.arange(r)
         lut_at = ((k - 1)[:, None] * 768 + np.tile(_AR3 * 256, 2))[..., None]
         stepsT = np.ascontiguousarray((_PROFILE_STEP * np.minimum(np.arange(int(ns.max())), (ns - 1)[:, None])).T)
-        for a in (ns, rows, lut_at, stepsT):
+        got = (ns, ends_at.reshape(M, 2, 3, r), lut_at.reshape(M, 2, 3, 1), stepsT)
+        for a in got:
             a.flags.writeable = False
         if len(_SAMPLING) > 256:
             _SAMPLING.clear()
-        got = _SAMPLING.setdefault(key, (ns, rows, lut_at, stepsT))
+        got = _SAMPLING.setdefault(key, got)
     return got
 
 
