@@ -230,7 +230,7 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     L = np.abs(e)
     side = np.add.reduce(L, axis=1) / 4
     R = np.minimum(np.maximum(0.7 * side / cells, 1.0), 4.0)  # profile half-length per quad [px]
-    good = np.logical_and.reduce(L >= 4, axis=1)
+    fit = L >= 4  # (M, 4) sides that can be fitted (a quad is kept where all can)
     L = np.maximum(L, 1e-9)
     nrm = -1j * e / L  # (dy, -dx): a unit normal, flipped below to point outwards
     inward = (np.conj(nrm) * (z + 0.5 * e - np.add.reduce(z, axis=1, keepdims=True) / 4)).real < 0
@@ -255,7 +255,7 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     off = off.reshape(M, 4, n_samples)
     ok = ok.reshape(M, 4, n_samples)
     cnt = np.add.reduce(ok, axis=2)  # (M, 4) valid profiles per side
-    good &= np.logical_and.reduce(cnt >= 5, axis=1)
+    fit &= cnt >= 5
     # edge points P + off nrm (off = 0 where not ok) as x and y stacked (2, M, 4, n): one array
     # op for both coordinates below (the same products and sums as on the complex points)
     XY = np.multiply(
@@ -279,7 +279,7 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     G[0] = G[4]
     u = G[2:0:-1] * G[3::-3]  # ly a1, lx b1
     det = np.subtract(u[0], u[1], out=u[0])
-    good &= np.logical_and.reduce(np.abs(det) >= 1e-12, axis=1)
+    fit &= np.abs(det) >= 1e-12
     det[det == 0] = 1.0
     num = rr * G[2:4]  # c1 ly, rhs a1
     num -= rr[::-1] * G[0:2]  # - rhs b1, - c1 lx
@@ -287,8 +287,9 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     outT = np.divide(num, det, out=out.transpose(2, 0, 1))  # x, y of the corners (2, M, 4)
     d = np.subtract(outT, q.transpose(2, 0, 1), out=num)
     moved = np.maximum.reduce(np.hypot(d[0], d[1]), axis=1)
-    good &= np.isfinite(moved) & (moved <= np.maximum(3.0, 0.8 * side / cells))
-    return np.where(good[:, None, None], out, q), good & ~(moved < 0.05)
+    # (moved <= a finite limit: moved finite too)
+    good = np.logical_and.reduce(fit, axis=1) & (moved <= np.maximum(3.0, 0.8 * side / cells))
+    return np.where(good[:, None, None], out, q), good & (moved >= 0.05)
 
 
 _UNIT_STEPS: dict[int, np.ndarray] = {}
@@ -316,8 +317,7 @@ def _refit_without_outliers(XY, ok, cnt, c, l, D) -> None:
     srt.sort(axis=2)
     srt = srt.reshape(-1)
     at = (cnt + _LOWER_UPPER) // 2 + _arange(0, srt.size, n).reshape(cnt.shape)  # (2, M, 4)
-    v = srt.take(at)
-    med = 0.5 * (v[0] + v[1])
+    med = 0.5 * np.add.reduce(srt.take(at), axis=0)
     keep = ok & (absr <= np.maximum(3.0 * 1.4826 * med, 0.05)[..., None])
     nk = np.add.reduce(keep, axis=2)
     refit = (nk < cnt) & (nk >= 5)  # some outliers, enough left: fit again without them
@@ -370,14 +370,16 @@ def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step:
     np.multiply(ch, keys.T[..., None], out=ch)
     best = np.maximum.reduce(ch, axis=0)  # (M, r) key of the chosen change
     crossed = best > 0
-    j_of = np.zeros((M, K), int)  # key -> j (key 0: j = 0, no change)
-    j_of[:, 1:] = order[:, ::-1]
-    jj = j_of.reshape(-1).take(best + _arange(0, M * K, K)[:, None])
+    # key -> j: order[m, K - 1 - key]; without a change (key 0) any j in range (clipped): its
+    # offset is discarded (ok False)
+    jj = order.reshape(-1).take(((K - 1) - best) + _arange(0, M * (K - 1), K - 1)[:, None], mode="clip")
     flat = jj * (M * r) + _arange(M * r).reshape(M, r)
-    p0 = pf.take(flat) - mid
-    den = p0 - (pf.take(flat + M * r) - mid)  # non-zero where the profile crosses mid between j and j+1
-    off = _PROFILE_STEP * (jj + p0 / np.where(crossed, den, 1.0)) - half[:, None]
-    ok = ((lohi[:, 1] - lohi[:, 0]) > min_step) & crossed & (np.abs(off) < half[:, None])
+    p01 = pf.take(flat + _arange(0, 2 * M * r, M * r)[:, None, None]) - mid  # samples j and j+1, minus mid
+    p0 = p01[0]
+    den = p0 - p01[1]  # non-zero where the profile crosses mid between j and j+1
+    hcol = half[:, None]
+    off = _PROFILE_STEP * (jj + p0 / np.where(crossed, den, 1.0)) - hcol
+    ok = ((lohi[:, 1] - lohi[:, 0]) > min_step) & crossed & (np.abs(off) < hcol)
     off[~ok] = 0.0
     return off, ok
 
