@@ -108,10 +108,10 @@ def detect_tags(image, family: str = "apriltag_36h11", *, refine: str = "edges",
     if ids is None or len(ids) == 0:
         return TagSet(np.zeros(0, int), np.zeros((0, 4, 2)))
     ids = np.asarray(ids).ravel().astype(int)
-    cs = np.array([np.asarray(c, float).reshape(4, 2) for c in corners])
+    cs = np.concatenate(corners).reshape(-1, 4, 2).astype(float)
     if refine == "edges":
         cs = _refine_edges_iterated(gray, cs, 2 + _BITS.get(family, 6))
-    order = np.argsort(ids, kind="stable")
+    order = ids.argsort(kind="stable")
     ids, cs = ids[order], cs[order]
     first = np.ones(len(ids), bool)  # the first detection of each id (as np.unique's return_index)
     first[1:] = ids[1:] != ids[:-1]
@@ -362,8 +362,10 @@ def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step:
     # the change nearest the profile centre: largest weight w = K - |j - centre| (float32), on a
     # tie the smaller j, as the rank of j in that order (stable sort: ties by j): key K-1 for the
     # nearest, 1 for the farthest, 0 where there is no change; one element-wise maximum
-    wgt = (K - np.abs(_arange(K - 1) - (half / _PROFILE_STEP - 0.5)[:, None])).astype(np.float32)  # (M, K-1)
-    order = np.negative(wgt, out=wgt).argsort(axis=1, kind="stable")  # (M, K-1): j by decreasing weight
+    # (sorted as -w = |j - centre| - K: the same float64 magnitude, the float32 rounding symmetric)
+    negw = np.empty((M, K - 1), np.float32)
+    np.subtract(np.abs(_arange(K - 1) - (half / _PROFILE_STEP - 0.5)[:, None]), K, out=negw, casting="same_kind")
+    order = negw.argsort(axis=1, kind="stable")  # (M, K-1): j by decreasing weight
     at_m = _arange(M)[:, None]
     keys = np.empty((M, K - 1), np.uint8)
     keys[at_m, order] = _arange(K - 1, 0, -1, np.uint8)
