@@ -347,13 +347,8 @@ def _crossings(prof: np.ndarray, half: np.ndarray, ns: np.ndarray, min_step: flo
 def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step: float):
     """:func:`_crossings` with the constants of its ``ns`` from :func:`_sampling`."""
     K, M, r = prof.shape
-    _, ends_at, lut_at, _ = sampling
     pf = prof.reshape(-1)
-    # dark and light levels: sum over the 3 end samples of sample * weight (1/k or 0), in that
-    # order, each product rounded (what einsum("mjr,mj->mr") computes: tests/vision/test__tags.py),
-    # the products looked up in a table of the 256 grey levels per (k, position); a reduction
-    # over an outer axis adds in order
-    lohi = np.add.reduce(_LEVEL_LUT.take(pf.take(ends_at) + lut_at), axis=2)  # (M, 2, r) lo, hi
+    lohi = _end_levels(pf, sampling)
     mid = 0.5 * np.add.reduce(lohi, axis=1)
     # prof holds integers: prof > mid <=> prof > floor(mid) (0 <= mid <= 255, the floor a
     # truncation), compared in uint8
@@ -384,6 +379,16 @@ def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step:
     ok = ((lohi[:, 1] - lohi[:, 0]) > min_step) & crossed & (np.abs(off) < hcol)
     off[~ok] = 0.0
     return off, ok
+
+
+def _end_levels(pf: np.ndarray, sampling: tuple) -> np.ndarray:
+    """The dark and light levels (M, 2, r) of the flat (K, M, r) profiles ``pf``: the sums over
+    their 3 first and 3 last samples of sample * weight (1/k or 0), in that order, each product
+    rounded (what ``einsum("mjr,mj->mr")`` computes: tests/vision/test__tags.py), the products
+    looked up in a table of the 256 grey levels per (k, position); a reduction over an outer
+    axis adds in order."""
+    _, ends_at, lut_at, _ = sampling
+    return np.add.reduce(_LEVEL_LUT.take(pf.take(ends_at) + lut_at), axis=2)
 
 
 #: ``_LEVEL_LUT[(k - 1) * 768 + t * 256 + p]``: grey level p times the weight of end sample t

@@ -4,7 +4,10 @@
 with one element-wise maximum of integer keys over a sample-major array; the reference below
 is the textbook form (per quad, per profile: the weights ``K - |j - centre|`` in float32, the
 first ``argmax``). Same offsets and flags, bit for bit, including ties (a centre halfway between
-two changes) and samples exactly at the mid level.
+two changes) and samples exactly at the mid level. The dark and light levels are sums of three
+weighted samples; ``_end_levels`` looks the products up in a table and adds them in order, which
+must reproduce the ``einsum`` the former implementation (and the reference here) used, for every
+pair of grey levels.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vservo.vision._tags import _PROFILE_STEP, _crossings
+from vservo.vision._tags import _PROFILE_STEP, _crossings, _end_levels, _sampling
 
 
 def _reference(prof_kmr, half, ns, min_step):
@@ -20,13 +23,9 @@ def _reference(prof_kmr, half, ns, min_step):
     K, M, r = prof_kmr.shape
     off = np.zeros((M, r))
     ok = np.zeros((M, r), bool)
-    # the end levels as the implementation sums them (an einsum over all profiles at once: the
-    # same shapes give the same roundings); what is checked is the search that follows
-    k = np.array([min(max(n // 4, 1), 3) for n in ns])
-    w3 = np.array([[1.0 / kk if t < kk else 0.0 for t in range(3)] for kk in k])
-    tail = np.array([[min(max(n - kk + t, 0), n - 1) for t in range(3)] for n, kk in zip(ns, k)])
-    lo_all = np.einsum("mjr,mj->mr", np.ascontiguousarray(prof_kmr[:3].transpose(1, 0, 2)), w3)
-    hi_all = np.einsum("mjr,mj->mr", prof_kmr[tail, np.arange(M)[:, None]], w3)
+    # the end levels as the former implementation summed them (an einsum over all profiles at
+    # once: the same shapes give the same roundings); what is checked is the search that follows
+    lo_all, hi_all = _einsum_levels(prof_kmr, ns)
     for m in range(M):
         centre = half[m] / _PROFILE_STEP - 0.5
         wgt = np.array([np.float32(K - abs(j - centre)) for j in range(K - 1)])
@@ -44,6 +43,18 @@ def _reference(prof_kmr, half, ns, min_step):
             good = (hi - lo) > min_step and crossed and abs(o) < half[m]
             off[m, i], ok[m, i] = (o if good else 0.0), good
     return off, ok
+
+
+def _einsum_levels(prof_kmr, ns):
+    """Dark and light levels (M, r) each: the means of the first and last ``clip(ns // 4, 1, 3)``
+    samples as the former implementation computed them (einsum with weights 1/k or 0)."""
+    M = prof_kmr.shape[1]
+    k = np.array([min(max(n // 4, 1), 3) for n in ns])
+    w3 = np.array([[1.0 / kk if t < kk else 0.0 for t in range(3)] for kk in k])
+    tail = np.array([[min(max(n - kk + t, 0), n - 1) for t in range(3)] for n, kk in zip(ns, k)])
+    lo = np.einsum("mjr,mj->mr", np.ascontiguousarray(prof_kmr[:3].transpose(1, 0, 2)), w3)
+    hi = np.einsum("mjr,mj->mr", prof_kmr[tail, np.arange(M)[:, None]], w3)
+    return lo, hi
 
 
 def _profiles(rng, half, ns, r):
@@ -90,3 +101,23 @@ def test_crossings_tie_goes_to_the_earlier_change():
     assert ok[0, 0] and ref_ok[0, 0]
     assert off[0, 0] == ref_off[0, 0]
     assert -half[0] + _PROFILE_STEP * 15 <= off[0, 0] <= -half[0] + _PROFILE_STEP * 16  # the change at j = 15
+
+
+@pytest.mark.parametrize("ns", [(5, 9), (13, 33)])  # k = 1 and 2, 3 and 3
+def test_end_levels_equal_the_einsum_means(ns):
+    """Every pair of grey levels in the first two and in the last two samples (the third random)."""
+    ns = np.array(ns)
+    K, M, r = int(ns.max()), len(ns), 256 * 256
+    prof = np.random.default_rng(7).integers(0, 256, (K, M, r), dtype=np.uint8)
+    a, b = np.divmod(np.arange(r), 256)
+    for m, n in enumerate(ns):
+        prof[0, m], prof[1, m] = a, b
+        prof[n - 1, m], prof[n - 2, m] = a, b
+    lohi = _end_levels(prof.reshape(-1), _sampling(ns - 1, r))
+    lo, hi = _einsum_levels(prof, ns)
+    k3 = np.minimum(np.maximum(ns // 4, 1), 3) == 3
+    f = prof[:3, k3].astype(float)
+    # the order of the sum matters (so this test can fail): another one differs somewhere
+    assert not k3.any() or (f[0] / 3 + (f[1] / 3 + f[2] / 3) != lo[k3]).any()
+    np.testing.assert_array_equal(lohi[:, 0], lo)
+    np.testing.assert_array_equal(lohi[:, 1], hi)
