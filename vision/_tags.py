@@ -245,11 +245,11 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     K = len(sT)
     # Sample-major layout (K, M, 4, n): the search along a profile is then a reduction over the
     # first axis, element-wise over all profiles at once (no loop over profiles in numpy). The
-    # points P + s nrm, summed in complex128 and rounded once to complex64: the float32 x, y
-    # pairs of one map (as astype would round the real and imaginary parts).
+    # points P + s nrm, summed in complex128 and rounded once to float32: the x, y pairs of one
+    # map.
     pts = (sT[:, :, None] * nrm).reshape(K, M * 4).repeat(n_samples, axis=1)
     pts += P.reshape(-1)
-    mxy = pts.astype(np.complex64).view(np.float32).reshape(1, K * M * 4 * n_samples, 2)  # one row: a little faster
+    mxy = pts.view(np.float64).astype(np.float32).reshape(1, K * M * 4 * n_samples, 2)  # one row: a little faster
     prof = cv2.remap(gray, mxy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (K, M*4*n) uint8
     off, ok = _crossings_at(prof.reshape(K, M, 4 * n_samples), R, sampling, 15.0)
     off = off.reshape(M, 4, n_samples)
@@ -316,7 +316,7 @@ def _refit_without_outliers(XY, ok, cnt, c, l, D) -> None:
     srt = np.where(ok, absr, np.inf)
     srt.sort(axis=2)
     srt = srt.reshape(-1)
-    at = (cnt + _LOWER_UPPER) // 2 + _arange(0, srt.size, n).reshape(cnt.shape)  # (2, M, 4)
+    at = ((cnt + _LOWER_UPPER) >> 1) + _arange(0, srt.size, n).reshape(cnt.shape)  # (2, M, 4); >> 1: // 2
     med = 0.5 * np.add.reduce(srt.take(at), axis=0)
     keep = ok & (absr <= np.maximum(3.0 * 1.4826 * med, 0.05)[..., None])
     nk = np.add.reduce(keep, axis=2)
@@ -358,9 +358,9 @@ def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step:
     # tie the smaller j, as the rank of j in that order (stable sort: ties by j): key K-1 for the
     # nearest, 1 for the farthest, 0 where there is no change; one element-wise maximum
     # (sorted as -w = |j - centre| - K: the same float64 magnitude, the float32 rounding symmetric)
-    negw = np.empty((M, K - 1), np.float32)
-    np.subtract(np.abs(_arange(K - 1) - (half / _PROFILE_STEP - 0.5)[:, None]), K, out=negw, casting="same_kind")
-    order = negw.argsort(axis=1, kind="stable")  # (M, K-1): j by decreasing weight
+    d = np.subtract(_arange(K - 1), (half / _PROFILE_STEP - 0.5)[:, None])
+    np.abs(d, out=d)
+    order = np.subtract(d, K, out=d).astype(np.float32).argsort(axis=1, kind="stable")  # (M, K-1): j by decreasing w
     at_m = _arange(M)[:, None]
     keys = np.empty((M, K - 1), np.uint8)
     keys[at_m, order] = _arange(K - 1, 0, -1, np.uint8)
@@ -384,18 +384,12 @@ def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step:
 def _end_levels(pf: np.ndarray, sampling: tuple) -> np.ndarray:
     """The dark and light levels (M, 2, r) of the flat (K, M, r) profiles ``pf``: the sums over
     their 3 first and 3 last samples of sample * weight (1/k or 0), in that order, each product
-    rounded (what ``einsum("mjr,mj->mr")`` computes: tests/vision/test__tags.py), the products
-    looked up in a table of the 256 grey levels per (k, position); a reduction over an outer
-    axis adds in order."""
-    _, ends_at, lut_at, _ = sampling
-    return np.add.reduce(_LEVEL_LUT.take(pf.take(ends_at) + lut_at), axis=2)
+    rounded (what ``einsum("mjr,mj->mr")`` computes: tests/vision/test__tags.py); a reduction
+    over an outer axis adds in order."""
+    _, ends_at, w_ends, _ = sampling
+    return np.add.reduce(pf.take(ends_at) * w_ends, axis=2)
 
 
-#: ``_LEVEL_LUT[(k - 1) * 768 + t * 256 + p]``: grey level p times the weight of end sample t
-#: (0, 1, 2) in a mean of k (1, 2, 3) samples, ``p * ((t < k) / k)`` as numpy rounds it.
-_LEVEL_LUT = (
-    np.arange(256.0) * ((np.arange(3)[None, :, None] < np.arange(1, 4)[:, None, None]) / np.arange(1, 4)[:, None, None])
-).ravel()
 _ARANGES: dict[tuple, np.ndarray] = {}
 _SAMPLING: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
@@ -419,7 +413,7 @@ def _sampling(t: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     - the indices (M, 2, 3, r) in the flat (K, M, r) profiles of their first 3 and last 3
       samples (the last ``k = clip(ns // 4, 1, 3)``; entries past k clipped to stay in the
       profile: they carry weight 0);
-    - the offsets (M, 2, 3, 1) of the weights of those samples in ``_LEVEL_LUT``;
+    - the weights (M, 2, 3, 1) of those samples, 1/k or 0;
     - the sample positions relative to ``-half``, transposed (K, M): ``step * min(j, ns - 1)``
       for ``j < K = max(ns)`` (past its ``ns`` a profile repeats its last sample).
     """
@@ -433,9 +427,9 @@ def _sampling(t: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
         rows[:, :3] = _AR3
         rows[:, 3:] = np.minimum(np.maximum(ns[:, None] - k[:, None] + _AR3, 0), (ns - 1)[:, None])
         ends_at = (rows * (M * r) + np.arange(M)[:, None] * r)[..., None] + np.arange(r)
-        lut_at = ((k - 1)[:, None] * 768 + np.tile(_AR3 * 256, 2))[..., None]
+        w_ends = np.tile((_AR3 < k[:, None]) / k[:, None], 2)[..., None]  # (M, 6, 1) 1/k or 0
         stepsT = np.ascontiguousarray((_PROFILE_STEP * np.minimum(np.arange(int(ns.max())), (ns - 1)[:, None])).T)
-        got = (ns, ends_at.reshape(M, 2, 3, r), lut_at.reshape(M, 2, 3, 1), stepsT)
+        got = (ns, ends_at.reshape(M, 2, 3, r), w_ends.reshape(M, 2, 3, 1), stepsT)
         for a in got:
             a.flags.writeable = False
         if len(_SAMPLING) > 256:
