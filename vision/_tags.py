@@ -427,7 +427,7 @@ def _sampling(t: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
         rows[:, :3] = _AR3
         rows[:, 3:] = np.minimum(np.maximum(ns[:, None] - k[:, None] + _AR3, 0), (ns - 1)[:, None])
         ends_at = (rows * (M * r) + np.arange(M)[:, None] * r)[..., None] + np.arange(r)
-        w_ends = np.tile((_AR3 < k[:, None]) / k[:, None], 2)[..., None]  # (M, 6, 1) 1/k or 0
+        w_ends = np.tile((k[:, None] > _AR3) / k[:, None], 2)[..., None]  # (M, 6, 1) 1/k or 0
         stepsT = np.ascontiguousarray((_PROFILE_STEP * np.minimum(np.arange(int(ns.max())), (ns - 1)[:, None])).T)
         got = (ns, ends_at.reshape(M, 2, 3, r), w_ends.reshape(M, 2, 3, 1), stepsT)
         for a in got:
