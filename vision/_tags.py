@@ -287,7 +287,7 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     outT = np.divide(num, det, out=out.transpose(2, 0, 1))  # x, y of the corners (2, M, 4)
     d = np.subtract(outT, q.transpose(2, 0, 1), out=num)
     moved = np.maximum.reduce(np.hypot(d[0], d[1]), axis=1)
-    # (moved <= a finite limit: moved finite too)
+    # (moved <= the finite limit is False for NaN and inf: no separate isfinite)
     good = np.logical_and.reduce(fit, axis=1) & (moved <= np.maximum(3.0, 0.8 * side / cells))
     return np.where(good[:, None, None], out, q), good & (moved >= 0.05)
 
@@ -355,9 +355,10 @@ def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step:
     above = prof > mid.astype(np.uint8)
     ch = np.not_equal(above[1:], above[:-1]).view(np.uint8)  # (K-1, M, r): 1 where j -> j+1 changes
     # the change nearest the profile centre: largest weight w = K - |j - centre| (float32), on a
-    # tie the smaller j, as the rank of j in that order (stable sort: ties by j): key K-1 for the
-    # nearest, 1 for the farthest, 0 where there is no change; one element-wise maximum
-    # (sorted as -w = |j - centre| - K: the same float64 magnitude, the float32 rounding symmetric)
+    # tie the smaller j (as the former per-profile argmax), as the rank of j in that order: key
+    # K-1 for the nearest, 1 for the farthest, 0 where there is no change; one element-wise
+    # maximum. The order: a stable ascending sort of -w = |j - centre| - K (float64 a - b is
+    # -(b - a) exactly and the float32 rounding is symmetric: the same ties, kept in j order).
     d = np.subtract(_arange(K - 1), (half / _PROFILE_STEP - 0.5)[:, None])
     np.abs(d, out=d)
     order = np.subtract(d, K, out=d).astype(np.float32).argsort(axis=1, kind="stable")  # (M, K-1): j by decreasing w
@@ -384,8 +385,9 @@ def _crossings_at(prof: np.ndarray, half: np.ndarray, sampling: tuple, min_step:
 def _end_levels(pf: np.ndarray, sampling: tuple) -> np.ndarray:
     """The dark and light levels (M, 2, r) of the flat (K, M, r) profiles ``pf``: the sums over
     their 3 first and 3 last samples of sample * weight (1/k or 0), in that order, each product
-    rounded (what ``einsum("mjr,mj->mr")`` computes: tests/vision/test__tags.py); a reduction
-    over an outer axis adds in order."""
+    rounded (what ``einsum("mjr,mj->mr")`` computes, as the former implementation did:
+    tests/vision/test__tags.py checks every pair of grey levels); a reduction over an outer
+    axis adds in order."""
     _, ends_at, w_ends, _ = sampling
     return np.add.reduce(pf.take(ends_at) * w_ends, axis=2)
 
@@ -400,6 +402,8 @@ def _arange(*args) -> np.ndarray:
     if a is None:
         a = np.arange(*args)
         a.flags.writeable = False
+        if len(_ARANGES) > 1024:  # bounded: shapes vary with the number of tags
+            _ARANGES.clear()
         a = _ARANGES.setdefault(args, a)
     return a
 
