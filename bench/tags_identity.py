@@ -3,13 +3,14 @@
     .venv/bin/python bench/tags_identity.py --base DIR [--poses N] [--rounds R] [--json FILE]
 
 Views: the ``tags`` (5 tags) and ``default`` scenes rendered at 640x480 from ``N`` seeded poses
-each on the robot's approach (0.4-1.65 m before the goal, lateral and heading offsets, as
-``bench/peers/tags.py`` draws them), each clean, with Gaussian noise (sigma 4 grey levels,
-seeded) and blurred (sigma 1.2 px): ``2 * 3 * N`` grey images. ``detect_tags`` of this tree and
-of ``DIR`` (its ``vision/_tags.py`` loaded beside ours as ``vservo.vision._tags_base``; the images
-are grey already, so only the tag code differs) run on each; the ids must be equal and the
-corners identical (maximum difference exactly 0.0), and so the corners ``refine_quad_edges``
-gives from each image's first two tags shifted by 0.4 px: exit status 1 otherwise.
+each on the robot's approach (0.4-1.75 m before the goal, lateral and heading offsets, drawn as
+``bench/peers/tags.py`` draws them: seed 5 for ``tags``, as there, 6 for ``default``), each
+clean, with Gaussian noise (sigma 4 grey levels, seed 11) and blurred (sigma 1.2 px):
+``2 * 3 * N`` grey images. ``detect_tags`` of this tree and of ``DIR`` (its ``vision/_tags.py``
+loaded beside ours as ``vservo.vision._tags_base``; the images are grey already, so only the tag
+code differs) run on each; the ids must be equal and the corners identical (maximum difference
+exactly 0.0), and so the corners ``refine_quad_edges`` gives from each image's first two tags
+shifted by 0.4 px: exit status 1 otherwise.
 
 Timing: the first 8 ``tags`` views (as ``bench/peers/tags.py``), per image, alternating rounds of
 this tree's ``detect_tags``, the base's, and ``cv2.aruco.ArucoDetector`` with the same dictionary
@@ -97,10 +98,19 @@ def main(argv=None) -> int:
             qb = base.refine_quad_edges(gray, quad + 0.4)
             maxdiff = max(maxdiff, float(np.abs(qa - qb).max()))
     same = not bad and maxdiff == 0.0
-    print(f"identity: {len(views)} views, {n_tags} tags, ids equal: {not bad}, max |corner difference| {maxdiff!r} px")
+    print(
+        f"identity (seeds 5, 6 poses, 11 noise): {len(views)} views, {n_tags} tags, ids equal: {not bad}, "
+        f"max |corner difference| {maxdiff!r} px"
+    )
     for line in bad:
         print("  " + line)
-    doc: dict = {"views": len(views), "tags": n_tags, "ids_equal": not bad, "max_corner_diff_px": maxdiff}
+    doc: dict = {
+        "seeds": {"poses": [5, 6], "noise": 11},
+        "views": len(views),
+        "tags": n_tags,
+        "ids_equal": not bad,
+        "max_corner_diff_px": maxdiff,
+    }
     if args.rounds > 0:
         frames = [g for name, g in views if name.startswith("tags/") and name.count("/") == 1][:8]
         aruco = cv2.aruco.ArucoDetector(
