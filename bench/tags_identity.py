@@ -6,7 +6,8 @@ Views: the ``tags`` (5 tags) and ``default`` scenes rendered at 640x480 from ``N
 each on the robot's approach (0.4-1.75 m before the goal, lateral and heading offsets, drawn as
 ``bench/peers/tags.py`` draws them: seed 5 for ``tags``, as there, 6 for ``default``), each
 clean, with Gaussian noise (sigma 4 grey levels, seed 11) and blurred (sigma 1.2 px):
-``2 * 3 * N`` grey images. ``detect_tags`` of this tree and of ``DIR`` (its ``vision/_tags.py``
+``2 * 3 * N`` grey images, and the real photo ``data/real/charuco_board.jpg`` (17 ArUco 6x6
+markers). ``detect_tags`` of this tree and of ``DIR`` (its ``vision/_tags.py``
 loaded beside ours as ``vservo.vision._tags_base``; the images are grey already, so only the tag
 code differs) run on each; the ids must be equal and the corners identical (maximum difference
 exactly 0.0), and so the corners ``refine_quad_edges`` gives from each image's first two tags
@@ -54,6 +55,9 @@ def _views(poses: int):
             out.append((f"{name}/{k}", gray))
             out.append((f"{name}/{k}/noise", np.clip(gray + noise.normal(0, 4, gray.shape), 0, 255).astype(np.uint8)))
             out.append((f"{name}/{k}/blur", cv2.GaussianBlur(gray, (0, 0), 1.2)))
+    photo = Path(__file__).resolve().parents[1] / "data" / "real" / "charuco_board.jpg"
+    if photo.is_file():  # a real photo with 17 markers of another family
+        out.append(("real/charuco_board", as_gray(cv2.imread(str(photo))[..., ::-1])))
     return out
 
 
@@ -86,7 +90,8 @@ def main(argv=None) -> int:
     views = _views(args.poses)
     n_tags, maxdiff, bad = 0, 0.0, []
     for name, gray in views:
-        a, b = ours.detect_tags(gray), base.detect_tags(gray)
+        family = "aruco_6x6_250" if name.startswith("real/") else "apriltag_36h11"
+        a, b = ours.detect_tags(gray, family), base.detect_tags(gray, family)
         if not np.array_equal(a.ids, b.ids):
             bad.append(f"{name}: ids {a.ids.tolist()} vs base {b.ids.tolist()}")
             continue

@@ -249,7 +249,7 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     # map.
     pts = (sT[:, :, None] * nrm).reshape(K, M * 4).repeat(n_samples, axis=1)
     pts += P.reshape(-1)
-    mxy = pts.view(np.float64).astype(np.float32).reshape(1, K * M * 4 * n_samples, 2)  # one row: a little faster
+    mxy = pts.view(np.float64).astype(np.float32).reshape(K, M * 4 * n_samples, 2)  # (remap: < 32767 columns)
     prof = cv2.remap(gray, mxy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (K, M*4*n) uint8
     off, ok = _crossings_at(prof.reshape(K, M, 4 * n_samples), R, sampling, 15.0)
     off = off.reshape(M, 4, n_samples)
