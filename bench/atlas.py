@@ -132,7 +132,13 @@ def publish() -> None:
             else:
                 pm, p95 = _final_errors(folder, "final_position_error_m", 1e3)
                 fm, f95 = _final_errors(folder, "final_error", 1.0)
-                wall = s.get("wall_time_s", math.nan)
+                # the runs' own wall times over the workers: a resumed sweep's summary holds only
+                # its last call's wall time
+                from vservo.servo.app import read_results
+
+                _, rr = read_results(folder / "results.csv")
+                walls = [float(r["wall_time_s"]) for r in rr if r.get("wall_time_s", "") not in ("", "nan")]
+                wall = sum(walls) / max(int(s.get("workers", 1)), 1) if walls else s.get("wall_time_s", math.nan)
                 teach_rows.append(
                     f"| {name} | {s['runs_done']} of {s['runs']} | {_ci(s)} | {_fails(s['failures'])} "
                     f"| {pm:.1f} / {p95:.1f} mm, {fm:.2f} / {f95:.2f} px | {wall / 60:.0f} min |"
@@ -149,7 +155,7 @@ def publish() -> None:
         "|---|---|---|---|---|---|---|",
         *cam_rows,
         "",
-        "| row | runs done | success [95 % CI] | failures | final position / feature error, converged (median / p95) | wall time |",
+        "| row | runs done | success [95 % CI] | failures | final position / feature error, converged (median / p95) | run time (sum over runs / workers) |",
         "|---|---|---|---|---|---|",
         *teach_rows,
     ]

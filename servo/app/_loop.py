@@ -23,7 +23,15 @@ from typing import cast
 
 import numpy as np
 
-from vservo.control import MPCTracker, SplinePath, path_between_poses, tracking_error, velocity_profile, wTr_of
+from vservo.control import (
+    InfeasibleProfile,
+    MPCTracker,
+    SplinePath,
+    path_between_poses,
+    tracking_error,
+    velocity_profile,
+    wTr_of,
+)
 from vservo.servo import border_distance_px, camera_jacobian, pan_command, point_interaction
 from vservo.vision import Camera, Frame, inv_T, wrap_angle
 
@@ -364,6 +372,7 @@ def approach_phase(
     planned_all = [np.column_stack([traj.x, traj.y])]
     out = ApproachOutcome("approach", planned_time_s=float(profile.traversal_time), path_length_m=float(path.length))
     k, waited, unseen, seen, replans, last_blind, steps = 0, 0, 0, 0, 0, 0, 0
+    replans_refused = 0
     v = 0.0
     while True:
         n_traj = len(traj.t)
@@ -383,11 +392,20 @@ def approach_phase(
             and replans < REPLAN_MAX
             and math.hypot(pregoal[0] - q_est[0], pregoal[1] - q_est[1]) > REPLAN_MIN_DIST
         ):
-            path, profile, traj, tracker, k_pre = plan(q_est, v)
-            planned_all.append(np.column_stack([traj.x, traj.y]))
-            replans += 1
-            k = 0
-            n_traj = len(traj.t)
+            try:
+                new_plan = plan(q_est, v)
+            except InfeasibleProfile:
+                # the corrected pose's path bends too sharply near its start for the speed the
+                # robot has (found by the rendered atlas: 3 of 500 runs ended in this exception):
+                # keep tracking the current plan, the MPC corrects the pose error along it
+                new_plan = None
+                replans_refused += 1
+            if new_plan is not None:
+                path, profile, traj, tracker, k_pre = new_plan
+                planned_all.append(np.column_stack([traj.x, traj.y]))
+                replans += 1
+                k = 0
+                n_traj = len(traj.t)
         if not localized:
             last_blind = unseen
         kk = min(k, n_traj - 1)
@@ -434,7 +452,7 @@ def approach_phase(
         steps += 1
         k += 1
     out.steps, out.time_s = steps, world.clock() - t0
-    out.extra = {"replans": replans}
+    out.extra = {"replans": replans, "replans_refused": replans_refused}
     out.planned = np.vstack(planned_all)
     return out, q_est
 
