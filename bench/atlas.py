@@ -81,10 +81,7 @@ def _fails(f: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(f.items(), key=lambda kv: -kv[1]) if k != "not_in_view") or "none"
 
 
-def _final_errors(folder: Path, key: str, scale: float) -> tuple[float, float]:
-    from vservo.servo.app import read_results
-
-    _, rows = read_results(folder / "results.csv")
+def _final_errors(rows: list[dict], key: str, scale: float) -> tuple[float, float]:
     v = np.array([float(r[key]) for r in rows if r["converged"] == "1" and r.get(key, "") not in ("", "nan")])
     return (float(np.median(v) * scale), float(np.percentile(v, 95) * scale)) if v.size else (math.nan, math.nan)
 
@@ -101,6 +98,8 @@ def _region(s: dict, units: dict) -> tuple[str, str]:
 
 
 def publish() -> None:
+    from vservo.servo.app import read_results
+
     (DOCS / "atlas").mkdir(parents=True, exist_ok=True)
     units = {
         "start_rotation_z_deg": "°",
@@ -122,22 +121,20 @@ def publish() -> None:
                 (cam_rows if kind == "camera" else teach_rows).append(f"| {name} | no rows yet | | | | | |")
                 continue
             region, outside = _region(s, units)
+            _, rows = read_results(folder / "results.csv")  # once per sweep
             if kind == "camera":
-                pm, p95 = _final_errors(folder, "final_position_error_m", 1e3)
-                rm, r95 = _final_errors(folder, "final_rotation_error_rad", 180 / math.pi)
+                pm, p95 = _final_errors(rows, "final_position_error_m", 1e3)
+                rm, r95 = _final_errors(rows, "final_rotation_error_rad", 180 / math.pi)
                 cam_rows.append(
                     f"| {name} | {s['runs_done']} ({s['not_in_view']} not in view) | {_ci(s)} | {_fails(s['failures'])} "
                     f"| {region} | {outside} | {pm:.1f} / {p95:.1f} mm, {rm:.2f} / {r95:.2f}° |"
                 )
             else:
-                pm, p95 = _final_errors(folder, "final_position_error_m", 1e3)
-                fm, f95 = _final_errors(folder, "final_error", 1.0)
+                pm, p95 = _final_errors(rows, "final_position_error_m", 1e3)
+                fm, f95 = _final_errors(rows, "final_error", 1.0)
                 # the runs' own wall times over the workers: a resumed sweep's summary holds only
                 # its last call's wall time
-                from vservo.servo.app import read_results
-
-                _, rr = read_results(folder / "results.csv")
-                walls = [float(r["wall_time_s"]) for r in rr if r.get("wall_time_s", "") not in ("", "nan")]
+                walls = [float(r["wall_time_s"]) for r in rows if r.get("wall_time_s", "") not in ("", "nan")]
                 wall = sum(walls) / max(int(s.get("workers", 1)), 1) if walls else s.get("wall_time_s", math.nan)
                 teach_rows.append(
                     f"| {name} | {s['runs_done']} of {s['runs']} | {_ci(s)} | {_fails(s['failures'])} "

@@ -393,15 +393,13 @@ def approach_phase(
             and math.hypot(pregoal[0] - q_est[0], pregoal[1] - q_est[1]) > REPLAN_MIN_DIST
         ):
             try:
-                new_plan = plan(q_est, v)
+                path, profile, traj, tracker, k_pre = plan(q_est, v)
             except InfeasibleProfile:
                 # the corrected pose's path bends too sharply near its start for the speed the
                 # robot has (found by the rendered atlas: 3 of 500 runs ended in this exception):
                 # keep tracking the current plan, the MPC corrects the pose error along it
-                new_plan = None
                 replans_refused += 1
-            if new_plan is not None:
-                path, profile, traj, tracker, k_pre = new_plan
+            else:
                 planned_all.append(np.column_stack([traj.x, traj.y]))
                 replans += 1
                 k = 0

@@ -199,7 +199,7 @@ def _poster_aligned(image, camera, pt, H0, wTc_pred=None):
     sight (measured at 0.15-1.2 m before the goal: robot lateral error median 15.6 mm, 106 mm
     worst, heading 0.50 deg; aligned: 1.4 mm, 7.8 mm, 0.05 deg), which left the unicycle a lateral
     offset at the handoff that its servo law cannot remove."""
-    if H0 is None or np.shape(H0) != (3, 3):
+    if H0 is None:
         return None
     H, _ = refine_homography(pt.image, image, H0)
     if H is None:
@@ -209,8 +209,7 @@ def _poster_aligned(image, camera, pt, H0, wTc_pred=None):
         np.linspace(0.05 * w, 0.95 * w, POSTER_GRID[0]), np.linspace(0.05 * h, 0.95 * h, POSTER_GRID[1])
     )
     g = np.column_stack([gx.ravel(), gy.ravel()])
-    uvh = np.column_stack([g, np.ones(len(g))]) @ H.T
-    uv = uvh[:, :2] / uvh[:, 2:]
+    uv = cv2.perspectiveTransform(g[None], H)[0]
     mg = POSTER_GRID_MARGIN_PX
     ok = (
         (uv[:, 0] >= mg) & (uv[:, 0] <= camera.width - 1 - mg) & (uv[:, 1] >= mg) & (uv[:, 1] <= camera.height - 1 - mg)

@@ -36,11 +36,11 @@ def _perturbed(H, seed: int, px: float):
     return cv2.getPerspectiveTransform(src, (_corners(H) + rng.uniform(-px, px, (4, 2))).astype(np.float32))
 
 
-@pytest.mark.parametrize("scale, tol_px", [(1.4, 0.01), (0.7, 0.03)])
+@pytest.mark.parametrize("scale, tol_px", [(1.4, 0.01), (0.7, 0.02)])
 def test_the_alignment_recovers_the_warp(scale, tol_px):
     """From keypoint-like corners (±1.5 px) to the true ones: magnified, the texture at full
     resolution (measured 0.003-0.004 px); minified, the reduced template against an image that
-    was not antialiased like it (measured 0.007-0.008 px). With the template's border in the
+    was not antialiased like it (measured 0.003-0.011 px). With the template's border in the
     alignment these were 0.18-0.22 and 0.12-0.14 px (ECC_BORDER_PX)."""
     T = _texture(0)
     for seed in range(3):
@@ -63,17 +63,19 @@ def test_an_unrelated_image_is_refused():
 
 
 def test_a_slide_beyond_the_keypoints_precision_is_refused():
-    """An initial homography 8 px off: whatever ECC finds moved a corner more than
-    ECC_MAX_MOVE_PX (the keypoints are within ~2 px of the truth), so it is not taken."""
+    """An initial homography 6.6-7.7 px off: ECC finds the true warp (correlation 0.999), but
+    that moved a corner more than ECC_MAX_MOVE_PX (the keypoints are within ~2 px of the truth),
+    so it is not taken: the move gate refuses it, not the correlation."""
     from vservo.vision._pose import ECC_MAX_MOVE_PX
 
     T = _texture(0)
     H = _homography(1.4, 1)
     image = cv2.warpPerspective(T, H, (640, 480), flags=cv2.INTER_LINEAR)
-    H0 = _perturbed(H, 3, 8.0)
-    assert np.abs(_corners(H0) - _corners(H)).max() > ECC_MAX_MOVE_PX
-    Hr, _ = refine_homography(T, image, H0)
-    assert Hr is None or np.abs(_corners(Hr) - _corners(H0)).max() <= ECC_MAX_MOVE_PX
+    for seed in range(3):
+        H0 = _perturbed(H, seed, 8.0)
+        assert np.abs(_corners(H0) - _corners(H)).max() > ECC_MAX_MOVE_PX
+        Hr, rho = refine_homography(T, image, H0)
+        assert Hr is None and rho > 0.95, rho
 
 
 def test_bad_initial_homography():
