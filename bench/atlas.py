@@ -1,7 +1,7 @@
 """The robustness atlas: runs the atlas sweeps (data/sweeps/atlas-*.toml) and publishes their tables.
 
     .venv/bin/python bench/atlas.py --run camera [--workers 2]   # 5 x 10^4 ideal-feature runs
-    .venv/bin/python bench/atlas.py --run teach                  # 8 rows x 500 rendered teach runs
+    .venv/bin/python bench/atlas.py --run teach                  # 12 rows x 500 rendered teach runs
     .venv/bin/python bench/atlas.py --publish                    # docs/atlas.md + docs/atlas/*.png
 
 Each sweep goes to ``runs/atlas/<name>/`` and is resumable: run the same command again to go
@@ -43,6 +43,10 @@ TEACH = [
     "hybrid-tags",
     "hybrid-keypoints",
     "ibvs-keypoints",
+    "ibvs-ellipse",
+    "ibvs-segments",
+    "ibvs-luminance",
+    "ibvs-dots-pan",
 ]
 
 

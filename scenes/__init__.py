@@ -27,6 +27,7 @@ if TYPE_CHECKING:
         load_scene,
         polygon_area_centroid,
         robot_from_fields,
+        robot_from_text,
         scene_from_dict,
     )
     from ._spec import SceneError
@@ -62,6 +63,7 @@ __all__ = [
     "load_scene",
     "polygon_area_centroid",
     "robot_from_fields",
+    "robot_from_text",
     "scene_from_dict",
     "SceneError",
     "TARGET_TYPES",

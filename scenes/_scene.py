@@ -211,8 +211,23 @@ def load_robot(path=None) -> DiffDrive:
     p = Path(str(path))
     if not p.is_file():
         raise SceneError(f"robot file {str(path)!r}: no such file")
-    doc = read_toml(p)
-    f = Fields(doc, str(p))
+    return _robot_from_doc(read_toml(p), str(p))
+
+
+def robot_from_text(text: str, source: str) -> DiffDrive:
+    """:func:`load_robot` of a robot file's text (``source`` names it in errors): a sweep's
+    workers get the text, not the file."""
+    import tomllib
+
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{source}: not valid TOML ({exc})") from None
+    return _robot_from_doc(doc, source)
+
+
+def _robot_from_doc(doc: dict, source: str) -> DiffDrive:
+    f = Fields(doc, source)
     robot = robot_from_fields(f.table_("robot"))
     f.check_unknown()
     return robot

@@ -19,7 +19,9 @@ Varied keys, by task (degrees only as ``*_deg``):
 ``teach``
     ``start_x``, ``start_y`` [m], ``start_phi_deg``, ``odometry_noise``, ``image_noise_std``
     (std of Gaussian noise added to every rendered 8-bit image, grey levels), ``focal_error``
-    (the controller believes ``f = (1 + focal_error) f_true``).
+    (the controller believes ``f = (1 + focal_error) f_true``). Its ``[teach]`` table sets the
+    options of every run (:data:`TEACH_OPTIONS`); ``robot = "file.toml"`` (relative to the spec)
+    replaces the scene's robot, as ``vservo teach --robot`` does (e.g. a pan joint).
 ``python``
     any key; ``function = "file.py:name"`` (relative to the spec) is called as
     ``name(inputs: dict, seed: int) -> dict`` with at least ``converged``.
@@ -66,7 +68,16 @@ SIM_TOML_SCALARS = (
     "retreat_factor",
 )
 #: teach options set by the spec's [teach] table
-TEACH_OPTIONS = ("scheme", "features", "dt", "standoff", "max_servo_steps", "max_handoff_wait", "odometry_noise")
+TEACH_OPTIONS = (
+    "scheme",
+    "features",
+    "dt",
+    "standoff",
+    "max_servo_steps",
+    "max_handoff_wait",
+    "odometry_noise",
+    "robot",
+)
 
 
 @dataclass(frozen=True)
@@ -127,6 +138,8 @@ class SweepSpec:
             "vary": self.vary,
             "fixed": self.fixed,
             "teach": self.teach,
+            # the robot file's text: a worker need not read the file either
+            "robot_text": Path(self.teach["robot"]).read_text() if "robot" in self.teach else "",
         }
 
 
@@ -248,6 +261,8 @@ def load_sweep_spec(path) -> SweepSpec:
             if k not in TEACH_OPTIONS:
                 raise _bad(path, f"teach.{k}", "one of " + ", ".join(TEACH_OPTIONS), k)
         teach = dict(tdoc)
+        if "robot" in teach:
+            teach["robot"] = _teach_robot(path, teach, scene)
         for p in vary:
             if p.name not in TEACH_KEYS:
                 raise _bad(path, f"vary.{p.name}", "a teach key (" + ", ".join(TEACH_KEYS) + ")", p.name)
@@ -287,6 +302,31 @@ def _sim_ranges(path, vary, cfg) -> None:
         "start_orbit_deg",
     }:
         raise ValueError(f"{path}: the start_* keys of task 'sim' move a free camera; base has robot = {cfg.robot!r}")
+
+
+def _teach_robot(path, teach: dict, scene) -> str:
+    """The resolved path of ``teach.robot``, checked: a robot file the row's scheme and features
+    can drive (as ``vservo teach --robot``)."""
+    from vservo.scenes import SceneError, load_robot
+
+    from ._teach import default_features, servo_config_for
+
+    name = teach["robot"]
+    if not isinstance(name, str):
+        raise _bad(path, "teach.robot", "a robot file (TOML with a [robot] table, relative to the spec)", name)
+    rpath = (path.parent / name).resolve()
+    try:
+        robot = load_robot(rpath)
+        servo_config_for(
+            scene,
+            teach.get("scheme", "ibvs"),
+            teach.get("features") or default_features(scene),
+            float(teach.get("dt", 0.05)),
+            robot=robot,
+        )
+    except (SceneError, ValueError) as exc:
+        raise ValueError(f"{path}: key 'teach.robot': {exc}") from None
+    return str(rpath)
 
 
 def _teach_starts(path, vary, scene) -> None:

@@ -120,9 +120,11 @@ def _state(payload: dict):
             doc = tomllib.loads(payload["base_text"])
             state = {"doc": doc, "cfg": load_sim_config(doc)}
         elif task == "teach":
-            from vservo.scenes import load_scene
+            from vservo.scenes import load_scene, robot_from_text
 
             state = {"scene": load_scene(payload["base"])}
+            if payload.get("robot_text"):  # teach.robot: the file's text, parsed here
+                state["robot"] = robot_from_text(payload["robot_text"], payload["teach"]["robot"])
         else:
             file, name = payload["base"].rsplit(":", 1)
             spec = importlib.util.spec_from_file_location(f"vservo_sweep_user_{payload['digest']}", file)
@@ -352,6 +354,8 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
     )
     run_scene = dataclasses.replace(scene, camera=believed)
     opts = dict(teach_opts)
+    opts.pop("robot", None)
+    opts["robot"] = state.get("robot")  # None: the scene's
     if "odometry_noise" in inputs:
         opts["odometry_noise"] = float(inputs["odometry_noise"])
     opt = TeachOptions(scene=run_scene, start=start, seed=seed, video=False, plots=False, progress=False, **opts)

@@ -227,11 +227,19 @@ def test_rows_do_not_depend_on_order_or_batches(tmp_path):
         ('runs = 5\nbase = "BASE"\n[vary]\nfocal_error = [0.3, 0.1]\n', "low <= high"),
         ('runs = 5\nbase = "BASE"\n[vary]\ngain = [-1.0, 1.0]\n', "key 'vary.gain'"),
         ('runs = 5\nbase = "BASE"\nshots = 3\n', "key 'shots': unknown"),
+        ('runs = 5\ntask = "teach"\nbase = "default"\n[teach]\nrobot = "nope.toml"\n', "key 'teach.robot'"),
+        (
+            'runs = 5\ntask = "teach"\nbase = "default"\n[teach]\nrobot = 3\n',
+            "key 'teach.robot': expected a robot file",
+        ),
+        # a pan joint that PBVS cannot drive, refused before any run
+        ('runs = 5\ntask = "teach"\nbase = "tags"\n[teach]\nscheme = "pbvs"\nrobot = "PAN"\n', "key 'teach.robot'"),
     ],
 )
 def test_bad_spec_is_exit_2_naming_the_key(tmp_path, capsys, text, message):
     spec = tmp_path / "bad.toml"
-    spec.write_text(text.replace("BASE", str(HERE / "sweep_base.toml")))
+    pan = HERE.parents[1] / "data" / "sweeps" / "robot-pan.toml"
+    spec.write_text(text.replace("BASE", str(HERE / "sweep_base.toml")).replace("PAN", str(pan)))
     code = main(["sweep", str(spec), "--out", str(tmp_path / "o")])
     assert code == 2
     err = capsys.readouterr().err
@@ -271,6 +279,45 @@ def test_teach_sweep_runs_rendered_teach_with_noise_and_focal_error(tmp_path):
         assert float(x["final_position_error_m"]) < 0.03
 
 
+def test_a_teach_sweeps_robot_file_reaches_every_run(tmp_path, monkeypatch):
+    """``[teach] robot = FILE`` (the atlas's pan row): the spec carries the file's text, the
+    worker parses it once, and each run's TeachOptions gets that robot (run_teach stubbed: no
+    rendering); the shipped pan robot is the scenario matrix's pan-row robot."""
+    import dataclasses
+
+    from vservo.scenes import load_scene
+    from vservo.servo.app import _sweep_tasks, load_sweep_spec, row_robot
+
+    spec = load_sweep_spec(HERE.parents[1] / "data" / "sweeps" / "atlas-teach-ibvs-dots-pan.toml")
+    payload = spec.payload()
+    assert "pan_joint = true" in payload["robot_text"]
+    seen = []
+
+    class _Result:
+        def to_dict(self):
+            return {"converged": True, "stop_rule": "feature_threshold", "steps": 1}
+
+    def fake_run_teach(opt):
+        seen.append(opt.robot)
+        return _Result()
+
+    monkeypatch.setattr("vservo.servo.app._teach.run_teach", fake_run_teach)
+    _sweep_tasks._cache.clear()
+    state = _sweep_tasks._state(payload)
+    for seed in (1, 2):
+        _sweep_tasks.teach_run(state, payload["teach"], {"start_x": 0.5, "start_y": 0.0}, seed)
+    want = row_robot("ibvs-dots-pan", load_scene("default"))
+    assert len(seen) == 2 and all(dataclasses.asdict(r) == dataclasses.asdict(want) for r in seen)
+    assert want.pan_joint and want != load_scene("default").robot
+    # without the key, the scene's robot (None in the options)
+    seen.clear()
+    plain = dict(payload, teach={k: v for k, v in payload["teach"].items() if k != "robot"}, robot_text="", digest="x")
+    _sweep_tasks._cache.clear()
+    _sweep_tasks.teach_run(_sweep_tasks._state(plain), plain["teach"], {}, 1)
+    assert seen == [None]
+    _sweep_tasks._cache.clear()
+
+
 def test_start_rotation_about_a_given_axis_and_the_drawn_start(tmp_path):
     from vservo.servo.app import load_sweep_spec, run_sweep_batch
 
@@ -286,3 +333,29 @@ def test_start_rotation_about_a_given_axis_and_the_drawn_start(tmp_path):
         assert abs(row["start_angle_deg"] - row["start_rotation_deg"]) < 1e-9
         assert row["start_offset_m"] < 1e-12
         assert row["converged"] and row["stop_rule"] == "feature_threshold" and row["failure"] == ""
+
+
+def test_every_matrix_row_has_an_atlas_spec_of_its_own():
+    """data/sweeps/atlas-teach-<row>.toml for each scenario-matrix row: its scene, scheme and
+    features, >= 500 runs, a start box holding the row's three starts, and the row's robot."""
+    import dataclasses
+    import math
+
+    from vservo.scenes import load_robot, load_scene
+    from vservo.servo.app import MATRIX, load_sweep_spec, row_robot, row_starts
+
+    data = HERE.parents[1] / "data" / "sweeps"
+    for name, scene, scheme, features in MATRIX:
+        spec = load_sweep_spec(data / f"atlas-teach-{name}.toml")
+        assert spec.task == "teach" and spec.base == scene, (name, spec.base)
+        assert (spec.teach["scheme"], spec.teach["features"]) == (scheme, features), name
+        assert spec.runs >= 500
+        box = {p.name: (p.low, p.high) for p in spec.vary}
+        for x, y, phi in row_starts(name, scene):
+            for key, v in (("start_x", x), ("start_y", y), ("start_phi_deg", phi)):
+                lo, hi = box[key]
+                assert lo <= v <= hi, (name, key, v, (lo, hi))
+        assert box["focal_error"] == (-0.1, 0.1) and not math.isnan(box["image_noise_std"][1])
+        want = row_robot(name, load_scene(scene))
+        got = load_robot(spec.teach["robot"]) if "robot" in spec.teach else load_scene(scene).robot
+        assert dataclasses.asdict(got) == dataclasses.asdict(want), name
