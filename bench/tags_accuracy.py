@@ -32,41 +32,28 @@ def _views(poses: int):
     """(kind, grey image, {tag id: true corners (4, 2)}) for the seeded views."""
     import cv2
     import numpy as np
-
-    from vservo.scenes import load_scene, render
-    from vservo.vision import as_gray
+    from tags_identity import approach_views
 
     out = []
-    noise = np.random.default_rng(11)
     shade = np.random.default_rng(3)
-    for name, seed in (("tags", 5), ("default", 6)):
-        scene = load_scene(name)
-        g = np.asarray(scene.goal, float)
-        rng = np.random.default_rng(seed)
-        for k in range(poses):
-            back = 0.4 + 1.2 * (k % 8) / 7 + 0.05 * (k // 8)
-            q = g + np.array([-back, rng.uniform(-0.1, 0.1), np.radians(rng.uniform(-8, 8))])
-            wTc = scene.rig.wTc(q)
-            gray = as_gray(render(scene, wTc, depth=False).rgb)
-            truth: dict[int, list] = {}
-            for p in scene.truth(wTc)["points"]:
-                pid = p["id"]
-                if pid.startswith("tag") and ":" in pid:
-                    tid, corner = (int(v) for v in pid[3:].split(":"))
-                    truth.setdefault(tid, [None] * 4)[corner] = p["uv_px"]
-            truth_a = {t: np.array(v, float) for t, v in truth.items()}
-            out.append(("clean", gray, truth_a))
-            out.append(("noise", np.clip(gray + noise.normal(0, 4, gray.shape), 0, 255).astype(np.uint8), truth_a))
-            out.append(("blur", cv2.GaussianBlur(gray, (0, 0), 1.2), truth_a))
-            light = np.ones(gray.shape)
-            yy, xx = np.mgrid[: gray.shape[0], : gray.shape[1]]
-            for T in truth_a.values():
-                c = T.mean(axis=0)
-                a = shade.uniform(0, np.pi)
-                near = np.hypot(xx - c[0], yy - c[1]) < np.linalg.norm(T[0] - T[1])
-                light[near & ((xx - c[0]) * np.cos(a) + (yy - c[1]) * np.sin(a) > 0)] = 0.45
-            light = cv2.GaussianBlur(light, (0, 0), 1.0)
-            out.append(("shadow", np.clip(gray * light, 0, 255).astype(np.uint8), truth_a))
+    for _, _, scene, wTc, gray, noisy, blurred in approach_views(poses):
+        truth: dict[int, list] = {}
+        for p in scene.truth(wTc)["points"]:
+            pid = p["id"]
+            if pid.startswith("tag") and ":" in pid:
+                tid, corner = (int(v) for v in pid[3:].split(":"))
+                truth.setdefault(tid, [None] * 4)[corner] = p["uv_px"]
+        truth_a = {t: np.array(v, float) for t, v in truth.items()}
+        out += [("clean", gray, truth_a), ("noise", noisy, truth_a), ("blur", blurred, truth_a)]
+        light = np.ones(gray.shape)
+        yy, xx = np.mgrid[: gray.shape[0], : gray.shape[1]]
+        for T in truth_a.values():
+            c = T.mean(axis=0)
+            a = shade.uniform(0, np.pi)
+            near = np.hypot(xx - c[0], yy - c[1]) < np.linalg.norm(T[0] - T[1])
+            light[near & ((xx - c[0]) * np.cos(a) + (yy - c[1]) * np.sin(a) > 0)] = 0.45
+        light = cv2.GaussianBlur(light, (0, 0), 1.0)
+        out.append(("shadow", np.clip(gray * light, 0, 255).astype(np.uint8), truth_a))
     return out
 
 

@@ -34,15 +34,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 
-def _views(poses: int):
-    """(name, grey image) for the seeded views; the first 8 of ``tags`` are the timing frames."""
+def approach_views(poses: int):
+    """Yield ``(scene name, k, scene, wTc, clean, noisy, blurred)`` grey images for the seeded
+    approach poses: ``poses`` per scene (seed 5 for ``tags``, 6 for ``default``), the noise
+    (sigma 4) from one generator of seed 11 in this order. ``bench/tags_accuracy.py`` renders
+    the same views."""
     import cv2
     import numpy as np
 
     from vservo.scenes import load_scene, render
     from vservo.vision import as_gray
 
-    out = []
     noise = np.random.default_rng(11)
     for name, seed in (("tags", 5), ("default", 6)):
         scene = load_scene(name)
@@ -51,10 +53,23 @@ def _views(poses: int):
         for k in range(poses):
             back = 0.4 + 1.2 * (k % 8) / 7 + 0.05 * (k // 8)
             q = g + np.array([-back, rng.uniform(-0.1, 0.1), np.radians(rng.uniform(-8, 8))])
-            gray = as_gray(render(scene, scene.rig.wTc(q), depth=False).rgb)
-            out.append((f"{name}/{k}", gray))
-            out.append((f"{name}/{k}/noise", np.clip(gray + noise.normal(0, 4, gray.shape), 0, 255).astype(np.uint8)))
-            out.append((f"{name}/{k}/blur", cv2.GaussianBlur(gray, (0, 0), 1.2)))
+            wTc = scene.rig.wTc(q)
+            gray = as_gray(render(scene, wTc, depth=False).rgb)
+            noisy = np.clip(gray + noise.normal(0, 4, gray.shape), 0, 255).astype(np.uint8)
+            yield name, k, scene, wTc, gray, noisy, cv2.GaussianBlur(gray, (0, 0), 1.2)
+
+
+def _views(poses: int):
+    """(name, grey image) for the seeded views; the first 8 of ``tags`` are the timing frames."""
+    import cv2
+
+    from vservo.vision import as_gray
+
+    out = []
+    for name, k, _, _, gray, noisy, blurred in approach_views(poses):
+        out.append((f"{name}/{k}", gray))
+        out.append((f"{name}/{k}/noise", noisy))
+        out.append((f"{name}/{k}/blur", blurred))
     photo = Path(__file__).resolve().parents[1] / "data" / "real" / "charuco_board.jpg"
     if photo.is_file():  # a real photo with 17 markers of another family
         out.append(("real/charuco_board", as_gray(cv2.imread(str(photo))[..., ::-1])))
