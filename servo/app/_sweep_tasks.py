@@ -8,8 +8,9 @@ Failure taxonomy (column ``failure``; empty when the run converged):
 
 - ``diverged``: the error became non-finite, or grew past ``DIVERGE_FACTOR`` times its start;
 - ``lost``: features left the image (or went behind the camera) during the run;
-- ``local_minimum``: time-out with the error stalled (less than ``STALL_PROGRESS`` relative
-  decrease over the last ``STALL_WINDOW`` of the steps) above the stop threshold;
+- ``local_minimum``: time-out with the error stalled (:func:`._results.error_stalled`: less
+  than ``STALL_PROGRESS`` relative decrease over the last ``STALL_WINDOW`` of the steps) above
+  the stop threshold; for teach runs, the servo phase's feature error (its ``stalled``);
 - ``timeout``: time-out while the error was still decreasing;
 - ``singular``: L̂ (or a feature) became singular/degenerate;
 - ``retreat``: the camera went farther from the target than the sim's ``retreat_factor``
@@ -39,14 +40,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ._results import error_stalled
 from ._sweep_spec import SIM_TOML_SCALARS, draw_run
 
 __all__ = ["run_batch", "FAILURES", "SIM_COLUMNS", "TEACH_COLUMNS"]
 
 FAILURES = ("diverged", "lost", "local_minimum", "timeout", "singular", "retreat", "exception", "not_in_view")
 
-#: a stalled error: less than 1 % relative decrease over the last 10 % of the allowed steps
-STALL_PROGRESS, STALL_WINDOW = 0.01, 0.1
 #: an error 10x its start value is not a slow convergence
 DIVERGE_FACTOR = 10.0
 #: 16 draws (one 16-step simulation, ~15 % of a typical run) give the 0.9 quantile to ~ +-10 %:
@@ -287,21 +287,16 @@ def classify_sim(reason: str, e_hist: np.ndarray) -> str:
         return "diverged"
     if len(e_hist) > 1 and e_hist[-1] > DIVERGE_FACTOR * e_hist[0]:
         return "diverged"
-    w = max(2, int(math.ceil(STALL_WINDOW * len(e_hist))))
-    if len(e_hist) >= 2 * w:
-        last, before = float(np.min(e_hist[-w:])), float(np.min(e_hist[-2 * w : -w]))
-        if last > (1.0 - STALL_PROGRESS) * before:
-            return "local_minimum"
-    return "timeout"
+    return "local_minimum" if error_stalled(e_hist) else "timeout"
 
 
 # ---------------------------------------------------------------------------- teach
-def _teach_failure(reason: str, stop_rule: str) -> str:
+def _teach_failure(reason: str, stop_rule: str, stalled: bool = False) -> str:
     r = (stop_rule or reason or "").lower()
     if "lost" in r or "handoff" in r or "safe stop" in r:
         return "lost"
     if "time" in r:
-        return "timeout"
+        return "local_minimum" if stalled else "timeout"
     if "singular" in r:
         return "singular"
     if "collision" in r or "off the map" in r:
@@ -372,7 +367,7 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
     return {
         "converged": conv,
         "stop_rule": stop_rule,
-        "failure": "" if conv else _teach_failure(reason, stop_rule),
+        "failure": "" if conv else _teach_failure(reason, stop_rule, _servo_stalled(s)),
         "reason": reason,
         "steps": int(s.get("steps", 0)),
         "final_error": float(s.get("final_feature_error_px", math.nan)),
@@ -380,6 +375,11 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
         "final_heading_error_deg": float(s.get("final_heading_error_deg", math.nan)),
         "time_s": float(s.get("time_s", math.nan)),
     }
+
+
+def _servo_stalled(summary: dict) -> bool:
+    """Whether the teach run's servo phase ran out of steps with its error stalled."""
+    return any(p.get("name") == "servo" and p.get("stalled") for p in summary.get("phases") or ())
 
 
 def _teach_stop_rule(reason: str) -> str:
