@@ -40,8 +40,7 @@ def _servo_timeout(errors, monkeypatch):
     stubbed), max_steps = len(errors): it runs out of steps."""
     from types import SimpleNamespace
 
-    from vservo.servo.app import RecordedWorld, ServoConfig, servo_phase
-    from vservo.servo.app import _loop
+    from vservo.servo.app import RecordedWorld, ServoConfig, _loop, servo_phase
     from vservo.vision import Camera, Frame
 
     cam = Camera(500.0, 500.0, 32.0, 24.0, 64, 48)
