@@ -34,6 +34,9 @@ SPECS = ROOT / "data" / "sweeps"
 RUNS = ROOT / "runs" / "atlas"
 DOCS = ROOT / "docs"
 CAMERA = ["ibvs-current", "ibvs-desired", "ibvs-mean", "pbvs", "hybrid"]
+#: the atlas's workers (``--workers``' default): the published run time is the runs' own wall
+#: times summed over this many
+ATLAS_WORKERS = 2
 TEACH = [
     "ibvs-dots",
     "ibvs-tags",
@@ -136,10 +139,11 @@ def publish() -> None:
             else:
                 pm, p95 = _final_errors(rows, "final_position_error_m", 1e3)
                 fm, f95 = _final_errors(rows, "final_error", 1.0)
-                # the runs' own wall times over the workers: a resumed sweep's summary holds only
-                # its last call's wall time
+                # the runs' own wall times over the atlas's workers: a resumed sweep's summary
+                # holds only its last call's wall time and workers (a re-run of a few rows on one
+                # worker would halve the divisor)
                 walls = [float(r["wall_time_s"]) for r in rows if r.get("wall_time_s", "") not in ("", "nan")]
-                wall = sum(walls) / max(int(s.get("workers", 1)), 1) if walls else s.get("wall_time_s", math.nan)
+                wall = sum(walls) / ATLAS_WORKERS if walls else s.get("wall_time_s", math.nan)
                 teach_rows.append(
                     f"| {name} | {s['runs_done']} of {s['runs']} | {_ci(s)} | {_fails(s['failures'])} "
                     f"| {pm:.1f} / {p95:.1f} mm, {fm:.2f} / {f95:.2f} px | {wall / 60:.0f} min |"
@@ -156,7 +160,7 @@ def publish() -> None:
         "|---|---|---|---|---|---|---|",
         *cam_rows,
         "",
-        "| row | runs done | success [95 % CI] | failures | final position / feature error, converged (median / p95) | run time (sum over runs / workers) |",
+        "| row | runs done | success [95 % CI] | failures | final position / feature error, converged (median / p95) | run time on 2 workers (the runs' wall times summed / 2) |",
         "|---|---|---|---|---|---|",
         *teach_rows,
     ]
@@ -170,7 +174,7 @@ def main() -> None:
     p = parser(__doc__)
     p.add_argument("--run", choices=["camera", "teach", "all"])
     p.add_argument("--only", help="comma-separated names (default: all of the kind)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=ATLAS_WORKERS)
     p.add_argument("--deadline", help="HH:MM UTC: stop (SIGTERM, resumable) at this time")
     p.add_argument("--budget-min", type=float, help="stop each sweep after this many minutes (resumable)")
     p.add_argument("--publish", action="store_true")
