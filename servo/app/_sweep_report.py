@@ -236,14 +236,26 @@ def _plots(spec: SweepSpec, cols: dict, out: Path) -> dict:
     outcome = _outcome(cols)
     # basin map
     if "start_x" in cols and "start_y" in cols:
-        fig, ax = plt.subplots(figsize=(7, 6))
+        # the start positions (headings as arrows) and, beside them, the outcome over the other
+        # two varied inputs (noise, focal error: a failure may depend on those, not on the start)
+        others = [k for k in spec.varied if not k.startswith("start_") and k in cols][:2]
+        fig, axes = plt.subplots(1, 1 + bool(others), figsize=(6.5 + 4.5 * bool(others), 6), squeeze=False)
+        ax = axes[0][0]
         phi = np.radians(cols["start_phi_deg"]) if "start_phi_deg" in cols else None
         _scatter(ax, cols["start_x"], cols["start_y"], outcome, phi)
         ax.set_xlabel("start x [m]")
         ax.set_ylabel("start y [m]")
-        ax.set_aspect("equal")
-        ax.set_title(f"basin: start positions by outcome, headings as arrows ({spec.path.stem})")
-        ax.legend(fontsize=7, loc="best")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title("start positions, headings as arrows", fontsize=9)
+        if others:
+            kx, ky = others[0], others[1] if len(others) > 1 else "start_y"
+            _scatter(axes[0][1], cols[kx], cols[ky], outcome)
+            axes[0][1].set_xlabel(kx)
+            axes[0][1].set_ylabel(ky)
+            axes[0][1].set_title(f"{kx} x {ky}", fontsize=9)
+        axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        fig.suptitle(f"basin: outcome of each run ({spec.path.stem})")
+        fig.tight_layout()
         _save(plt, fig, out / "basin.png", res, "basin")
     elif "start_angle_deg" in cols:
         pairs = [("start_angle_deg", "start_offset_m")]
