@@ -21,7 +21,7 @@ import numpy as np
 from vservo.control import CameraMount, DiffDrive
 from vservo.vision import Camera
 
-from ._spec import Fields, SceneError, read_toml
+from ._spec import Fields, SceneError, parse_toml, read_toml
 from ._targets import (
     Target,
     TargetSet,
@@ -217,13 +217,7 @@ def load_robot(path=None) -> DiffDrive:
 def robot_from_text(text: str, source: str) -> DiffDrive:
     """:func:`load_robot` of a robot file's text (``source`` names it in errors): a sweep's
     workers get the text, not the file."""
-    import tomllib
-
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{source}: not valid TOML ({exc})") from None
-    return _robot_from_doc(doc, source)
+    return _robot_from_doc(parse_toml(text, source), source)
 
 
 def _robot_from_doc(doc: dict, source: str) -> DiffDrive:

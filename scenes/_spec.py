@@ -24,14 +24,21 @@ _MISSING = object()
 def read_toml(p) -> dict:
     """The TOML document of the file ``p`` (an existing file); ``SceneError`` naming the file when
     it is not valid TOML or not text. THE reader of scene, robot and target files."""
+    try:
+        text = p.read_text()
+    except UnicodeDecodeError:
+        raise SceneError(f"{p}: not a text file") from None
+    return parse_toml(text, str(p))
+
+
+def parse_toml(text: str, source: str) -> dict:
+    """:func:`read_toml` of a file's text (``source`` names it in the error)."""
     import tomllib
 
     try:
-        return tomllib.loads(p.read_text())
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{p}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise SceneError(f"{p}: not a text file") from None
+        raise SceneError(f"{source}: not valid TOML ({exc})") from None
 
 
 class Fields:

@@ -36,7 +36,7 @@ from vservo.servo import border_distance_px, camera_jacobian, pan_command, point
 from vservo.vision import Camera, Frame, inv_T, wrap_angle
 
 from ._pipeline import Reference, ServoConfig, StepResult, StepState, servo_step
-from ._results import STALL_WINDOW, error_stalled
+from ._results import stalled_at
 from ._world import PanWorld, World, _unicycle
 
 __all__ = [
@@ -482,7 +482,7 @@ def servo_phase(
     without, it runs to the end of the frames (replay). Exceptions of ``tolerate_errors`` types
     raised by the step mark that frame ``lost`` (replay) instead of ending the run. A phase that
     runs out of its ``max_steps`` says whether its feature error had stalled
-    (``extra["stalled"]``, :func:`._results.error_stalled`: a local minimum rather than a slow
+    (``extra["stalled"]``, :func:`._results.stalled_at`: a local minimum rather than a slow
     convergence), in its ``reason`` too.
     """
     camera = world.camera
@@ -491,7 +491,8 @@ def servo_phase(
     out = PhaseOutcome("servo", stop_rule="timeout", reason="time-out")
     state = StepState()
     n = 0
-    errors: list[float] = []  # the feature error [px] of each step (for the stall test)
+    errors: list[float] = []  # the feature error [px] of each step (the stall test of a time-out)
+    keep_errors = max_steps is not None  # only a bounded phase can time out
     frame = first
     while max_steps is None or n < max_steps:
         if frame is None:
@@ -520,7 +521,8 @@ def servo_phase(
             continue
         state = new_state
         out.last = res
-        errors.append(float(res.feature_error_px))
+        if keep_errors:
+            errors.append(float(res.feature_error_px))
         record(frame, res.status, res, "")
         if until_stop_rule and res.converged:
             out.stop_rule, out.reason = res.stop_rule, f"converged ({res.stop_rule})"
@@ -536,10 +538,10 @@ def servo_phase(
             q_est[:] = _integrate_odometry(world, q_est, res.v, res.omega)
         frame = None
     if out.stop_rule == "timeout":
-        out.extra["stalled"] = error_stalled(errors)
-        if out.extra["stalled"]:
-            w = errors[-max(2, math.ceil(STALL_WINDOW * len(errors))) :]
-            out.reason = f"time-out at a local minimum (the error stalled at {np.nanmin(w):.3g} px)"
+        low = stalled_at(errors)
+        out.extra["stalled"] = low is not None
+        if low is not None:
+            out.reason = f"time-out at a local minimum (the error stalled at {low:.3g} px)"
     # a closed loop's phase lasts its control periods; a recording's, its frames' time span
     out.steps, out.time_s = n, (n * world.dt if until_stop_rule else _elapsed(world, t0))
     return out

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-__all__ = ["ReplayResult", "TeachResult", "error_stalled", "STALL_PROGRESS", "STALL_WINDOW"]
+__all__ = ["ReplayResult", "TeachResult", "stalled_at", "STALL_PROGRESS", "STALL_WINDOW"]
 
 #: A run that ran out of steps with its error stalled is at a local minimum, not slow: less than
 #: 1 % relative decrease of the smallest error over the last 10 % of the steps against the 10 %
@@ -13,19 +13,21 @@ __all__ = ["ReplayResult", "TeachResult", "error_stalled", "STALL_PROGRESS", "ST
 STALL_PROGRESS, STALL_WINDOW = 0.01, 0.1
 
 
-def error_stalled(errors) -> bool:
-    """Whether the error history ``errors`` (one value per step, NaN where none) stalled at its
-    end (see :data:`STALL_PROGRESS`); False when it is too short to tell or a window has no value."""
+def stalled_at(errors) -> float | None:
+    """Where the error history ``errors`` (one value per step, NaN where none) stalled at its end
+    (see :data:`STALL_PROGRESS`): the smallest error of the last window, or None when it did not
+    stall, is too short to tell, or a window has no value."""
     import numpy as np
 
     e = np.asarray(errors, float)
     w = max(2, int(math.ceil(STALL_WINDOW * len(e))))
     if len(e) < 2 * w:
-        return False
+        return None
     last, before = e[-w:], e[-2 * w : -w]
     if not (np.isfinite(last).any() and np.isfinite(before).any()):
-        return False
-    return bool(np.nanmin(last) > (1.0 - STALL_PROGRESS) * np.nanmin(before))
+        return None
+    low = float(np.nanmin(last))
+    return low if low > (1.0 - STALL_PROGRESS) * float(np.nanmin(before)) else None
 
 
 def _plain(v):

@@ -8,7 +8,7 @@ Failure taxonomy (column ``failure``; empty when the run converged):
 
 - ``diverged``: the error became non-finite, or grew past ``DIVERGE_FACTOR`` times its start;
 - ``lost``: features left the image (or went behind the camera) during the run;
-- ``local_minimum``: time-out with the error stalled (:func:`._results.error_stalled`: less
+- ``local_minimum``: time-out with the error stalled (:func:`._results.stalled_at`: less
   than ``STALL_PROGRESS`` relative decrease over the last ``STALL_WINDOW`` of the steps) above
   the stop threshold; for teach runs, the servo phase's feature error (its ``stalled``);
 - ``timeout``: time-out while the error was still decreasing;
@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._results import error_stalled
+from ._results import stalled_at
 from ._sweep_spec import SIM_TOML_SCALARS, draw_run
 
 __all__ = ["run_batch", "FAILURES", "SIM_COLUMNS", "TEACH_COLUMNS"]
@@ -287,7 +287,7 @@ def classify_sim(reason: str, e_hist: np.ndarray) -> str:
         return "diverged"
     if len(e_hist) > 1 and e_hist[-1] > DIVERGE_FACTOR * e_hist[0]:
         return "diverged"
-    return "local_minimum" if error_stalled(e_hist) else "timeout"
+    return "local_minimum" if stalled_at(e_hist) is not None else "timeout"
 
 
 # ---------------------------------------------------------------------------- teach
@@ -349,8 +349,7 @@ def teach_run(state: dict, teach_opts: dict, inputs: dict, seed: int) -> dict:
     )
     run_scene = dataclasses.replace(scene, camera=believed)
     opts = dict(teach_opts)
-    opts.pop("robot", None)
-    opts["robot"] = state.get("robot")  # None: the scene's
+    opts["robot"] = state.get("robot")  # teach.robot parsed (its path replaced); None: the scene's
     if "odometry_noise" in inputs:
         opts["odometry_noise"] = float(inputs["odometry_noise"])
     opt = TeachOptions(scene=run_scene, start=start, seed=seed, video=False, plots=False, progress=False, **opts)

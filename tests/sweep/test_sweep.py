@@ -339,7 +339,6 @@ def test_every_matrix_row_has_an_atlas_spec_of_its_own():
     """data/sweeps/atlas-teach-<row>.toml for each scenario-matrix row: its scene, scheme and
     features, >= 500 runs, a start box holding the row's three starts, and the row's robot."""
     import dataclasses
-    import math
 
     from vservo.scenes import load_robot, load_scene
     from vservo.servo.app import MATRIX, load_sweep_spec, row_robot, row_starts
@@ -355,7 +354,7 @@ def test_every_matrix_row_has_an_atlas_spec_of_its_own():
             for key, v in (("start_x", x), ("start_y", y), ("start_phi_deg", phi)):
                 lo, hi = box[key]
                 assert lo <= v <= hi, (name, key, v, (lo, hi))
-        assert box["focal_error"] == (-0.1, 0.1) and not math.isnan(box["image_noise_std"][1])
+        assert box["focal_error"] == (-0.1, 0.1) and box["image_noise_std"][1] > 0
         want = row_robot(name, load_scene(scene))
         got = load_robot(spec.teach["robot"]) if "robot" in spec.teach else load_scene(scene).robot
         assert dataclasses.asdict(got) == dataclasses.asdict(want), name
