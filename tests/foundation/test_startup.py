@@ -19,7 +19,7 @@ import pytest
 from vservo.servo.app.cli import COMMANDS
 
 #: what a start of the CLI must not import before a command needs it
-HEAVY = ("numpy", "scipy", "cv2", "pyrender", "matplotlib", "dask", "distributed", "osqp")
+HEAVY = ("numpy", "scipy", "cv2", "pyrender", "matplotlib", "dask", "distributed", "osqp", "numba", "llvmlite")
 #: the renderer, plots, the cluster and the QP solver: no command's ``--help`` needs them
 NEVER_FOR_HELP = ("pyrender", "matplotlib", "dask", "distributed", "osqp", "OpenGL", "trimesh")
 

@@ -1,4 +1,5 @@
-"""The tag refinement's profile search (``vision._tags._crossings``) against a plain reference.
+"""The tag refinement's profile search (``_crossings`` of the numpy implementation, the reference
+of the compiled one: tests/vision/_tags_numpy.py) against a plain reference.
 
 ``_crossings`` finds, per profile, the change across the mid level nearest the profile centre
 with one element-wise maximum of integer keys over a sample-major array; the reference below
@@ -15,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vservo.vision._tags import _PROFILE_STEP, _crossings, _end_levels, _sampling
+from tests.vision._tags_numpy import _PROFILE_STEP, _crossings, _end_levels, _sampling
 
 
 def _reference(prof_kmr, half, ns, min_step):
