@@ -303,20 +303,23 @@ def crossings(prof, R, ns, min_step):
         centre = R[m] / _STEP - 0.5
         for j in range(K - 1):
             dist[j] = np.float32(abs(j - centre) - K)
+        # the changes j -> j+1 in the order they are preferred in (a stable sort: on a tie the
+        # first), so that the search stops at the first change found: near the centre, mostly
+        order = np.argsort(dist, kind="mergesort")
         for i in range(r):
             lo = ((0.0 + prof[0, m, i] * w0) + prof[1, m, i] * w1) + prof[2, m, i] * w2
             hi = ((0.0 + prof[t0, m, i] * w0) + prof[t1, m, i] * w1) + prof[t2, m, i] * w2
+            if not (hi - lo) > min_step:
+                continue
             mid = 0.5 * (lo + hi)
             level = np.uint8(mid)  # the samples are integers: > mid <=> > floor(mid)
             best = -1
-            bestd = np.float32(np.inf)
-            above = prof[0, m, i] > level
-            for j in range(K - 1):
-                nxt = prof[j + 1, m, i] > level
-                if nxt != above and dist[j] < bestd:
-                    best, bestd = j, dist[j]
-                above = nxt
-            if best < 0 or not (hi - lo) > min_step:
+            for t in range(K - 1):
+                j = order[t]
+                if (prof[j, m, i] > level) != (prof[j + 1, m, i] > level):
+                    best = j
+                    break
+            if best < 0:
                 continue
             p0 = prof[best, m, i] - mid
             den = p0 - (prof[best + 1, m, i] - mid)
@@ -387,14 +390,17 @@ def drop_outliers(XY, ok, cnt, c, angle2, robust):
             nv = cnt[m, k]
             if nv == 0 or not robust:
                 continue
-            v = 0
+            v = 0  # the valid |residuals| sorted into srt[:v] (insertion: at most n of them)
             for i in range(n):
                 absr[i] = abs((XY[m, k, i, 0] - c[m, k, 0]) * lx + (XY[m, k, i, 1] - c[m, k, 1]) * ly)
                 if ok[m, k, i]:
-                    srt[v] = absr[i]
+                    t = v
+                    while t > 0 and srt[t - 1] > absr[i]:
+                        srt[t] = srt[t - 1]
+                        t -= 1
+                    srt[t] = absr[i]
                     v += 1
-            s = np.sort(srt[:v])
-            med = 0.5 * (s[(nv - 1) >> 1] + s[nv >> 1])
+            med = 0.5 * (srt[(nv - 1) >> 1] + srt[nv >> 1])
             limit = max(3.0 * 1.4826 * med, 0.05)
             nk = 0
             for i in range(n):
