@@ -1,9 +1,12 @@
 r"""The compiled kernels of the tag edge refinement (:mod:`._tags`), with numba.
 
-Imported on the first refinement, not with :mod:`._tags`: importing numba takes a few hundred
-ms, which ``vservo --help`` and the commands without tags must not pay. The kernels are cached
-on disk (``cache=True``: in ``__pycache__`` beside this file, or numba's user cache folder where
-this one is read-only, or not at all where neither is writable).
+Imported on the first refinement, not with :mod:`._tags`: this module takes ~0.15 s to import
+(numba's import) and its kernels ~0.15 s more to load on their first call (numba's typing
+tables; +0.2 s where scipy is not imported yet: numba looks for its BLAS), which ``vservo
+--help`` and the commands without tags must not pay. Compiling them takes ~11 s, once: they are
+cached on disk (``cache=True``: in ``__pycache__`` beside this file, or numba's user cache
+folder where this one is read-only, or not at all where neither is writable; numba recompiles
+when this file or the CPU changes).
 
 A pass of :func:`._tags._refine_pass` is, for the M quads it refines,
 
@@ -29,8 +32,8 @@ FMA: :data:`NUMPY_FUSES` tells). No ``fastmath``: it would reorder the arithmeti
 
 from __future__ import annotations
 
+import logging
 import math
-import sys
 
 import numba
 import numpy as np
@@ -47,12 +50,18 @@ _SAMPLES_PER_PX = 2.0 / _STEP
 
 def _njit(fn):
     """``numba.njit(cache=True)``, or without the disk cache where numba finds no writable place
-    for it (a read-only install and a read-only home): compiled on each start instead."""
-    try:
-        return numba.njit(cache=True)(fn)
-    except RuntimeError as err:  # numba: "cannot cache function ...: no locator available"
-        print(f"vservo: tag refinement not cached ({err})", file=sys.stderr)
-        return numba.njit(fn)
+    for it (a read-only install and a read-only home): compiled on each start instead (said
+    once)."""
+    if _DISK_CACHE:
+        try:
+            return numba.njit(cache=True)(fn)
+        except RuntimeError as err:  # numba: "cannot cache function ...: no locator available"
+            _DISK_CACHE.clear()
+            logging.getLogger("vservo").warning("tag refinement kernels not cached, compiled at each start: %s", err)
+    return numba.njit(fn)
+
+
+_DISK_CACHE = [True]  # emptied when numba cannot cache
 
 
 @intrinsic
