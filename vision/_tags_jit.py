@@ -264,6 +264,8 @@ def profile_map(q, idx, cells, steps, fused_abs, fused_mul):
             nrm[m, k, 0] = nx
             nrm[m, k, 1] = ny
             mk = min(0.15, 1.5 * R[m] / Lk + 0.05)  # margin at the side ends
+            # z + e * (u + 0i) (numpy's complex product, with its zero terms: they set the
+            # signs of zeros, as in s * (n + 0i) below)
             for i in range(n):
                 u = mk + (1.0 - 2.0 * mk) * steps[i]
                 P[m, k, i, 0] = z[k, 0] + (ex * u - ey * 0.0)
