@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from vservo.vision._image import as_gray
+from vservo.vision._tags import _unit_steps
 
 
 def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: int = 24) -> np.ndarray:
@@ -137,17 +138,6 @@ def _refine_pass(gray: np.ndarray, q: np.ndarray, cells: int, n_samples: int, ro
     # (moved <= the finite limit is False for NaN and inf: no separate isfinite)
     good = np.logical_and.reduce(fit, axis=1) & (moved <= np.maximum(3.0, 0.8 * side / cells))
     return np.where(good[:, None, None], out, q), good & (moved >= 0.05)
-
-
-_UNIT_STEPS: dict[int, np.ndarray] = {}
-
-
-def _unit_steps(n: int) -> np.ndarray:
-    """``np.linspace(0, 1, n)``, computed once per ``n``."""
-    v = _UNIT_STEPS.get(n)
-    if v is None:
-        v = _UNIT_STEPS[n] = np.linspace(0.0, 1.0, n)
-    return v
 
 
 def _refit_without_outliers(XY, ok, cnt, c, l, D) -> None:
