@@ -7,6 +7,7 @@ marker (the order ``solvePnP(..., SOLVEPNP_IPPE_SQUARE)`` expects with object po
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -236,9 +237,13 @@ def _refine_at(gray, q, idx, cells, n_samples, robust, jit):
 
 @lru_cache(maxsize=1)
 def _kernels():
-    """vision/_tags_jit.py, imported on the first refinement (numba with it)."""
+    """vision/_tags_jit.py, imported on the first refinement (numba with it). Says so (INFO on the
+    ``vservo`` logger, which the CLI prints) when its kernels are not in numba's disk cache yet:
+    the first refinement then compiles them, ~11 s, once per install."""
     from . import _tags_jit
 
+    if _tags_jit.cached_on_disk() is False:
+        logging.getLogger("vservo").info("compiling the tag edge-fit kernels (once, ~11 s; numba caches them on disk)")
     return _tags_jit
 
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 
 import numba
 import numpy as np
@@ -495,3 +496,17 @@ def keep_runaways(q0, q, cells):
             ran = d if k == 0 else _maximum(ran, d)
         if ran > max(3.0, 0.8 * cell):
             q[m] = q0[m]
+
+
+#: the kernels a refinement calls (their disk cache decides whether a process compiles them)
+KERNELS = (profile_map, edge_points, drop_outliers, intersect, keep_runaways)
+
+
+def cached_on_disk() -> bool | None:
+    """Whether every kernel has an index in numba's disk cache (then a process loads them in
+    ~0.15 s instead of compiling for ~11 s); None where that cannot be told (no disk cache, or
+    a numba whose cache objects look different: the attributes read here are numba's own)."""
+    try:
+        return all(os.path.exists(k._cache._cache_file._index_path) for k in KERNELS)
+    except AttributeError:
+        return None

@@ -259,3 +259,28 @@ def test_rendered_approach_views():
             for img in (gray, noisy, cv2.GaussianBlur(gray, (0, 0), 1.2), shadow):
                 n += _check_image(img, rng=rng, n_random=10 if k % 2 == 0 else 0)
     assert n > 100
+
+
+def test_the_disk_cache_holds_the_kernels_after_a_refinement():
+    """A refinement leaves every kernel in numba's disk cache, so the next process loads them
+    (where no cache is writable, numba compiles at each start and this cannot hold)."""
+    J = T._kernels()
+    if not J._DISK_CACHE:
+        pytest.skip("numba found no writable cache folder here")
+    gray = tag_image(np.array([[200.0, 150.0], [420.0, 160.0], [410.0, 370.0], [190.0, 360.0]]))
+    assert len(V.detect_tags(gray)) == 1
+    assert J.cached_on_disk() is True
+
+
+@pytest.mark.parametrize("cached", [False, True, None])
+def test_a_compile_is_announced_only_when_the_kernels_are_not_cached(monkeypatch, caplog, cached):
+    J = T._kernels()
+    monkeypatch.setattr(J, "cached_on_disk", lambda: cached)
+    T._kernels.cache_clear()
+    try:
+        with caplog.at_level("INFO", logger="vservo"):
+            T._kernels()
+    finally:
+        T._kernels.cache_clear()
+    said = [r.getMessage() for r in caplog.records if "compiling the tag edge-fit kernels" in r.getMessage()]
+    assert len(said) == (1 if cached is False else 0)
