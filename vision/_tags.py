@@ -169,8 +169,7 @@ def refine_quad_edges(gray: np.ndarray, quad_px, *, cells: int = 8, n_samples: i
     ndarray (4, 2)
         Refined corners [px]; the input is returned unchanged where a side cannot be fitted.
     """
-    q = np.ascontiguousarray(np.asarray(quad_px, float).reshape(1, 4, 2))
-    return _refine_pass(as_gray(gray), q, cells, n_samples)[0][0]
+    return _refine_pass(as_gray(gray), np.reshape(quad_px, (1, 4, 2)), cells, n_samples)[0][0]
 
 
 #: Profiles per side (as the former per-side implementation: its results are reproduced).
