@@ -1,0 +1,67 @@
+"""bench/atlas_residual.py: the unicycle's smallest image error at a lateral offset from the goal.
+
+docs/atlas.md explains the IBVS-segments failures with it (they stall at that minimum), so its
+optimiser is checked against an independent dense grid search and its geometry at zero offset.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vservo.scenes import load_scene
+
+_PATH = Path(__file__).resolve().parents[2] / "bench" / "atlas_residual.py"
+
+
+@pytest.fixture(scope="module")
+def ar():
+    spec = importlib.util.spec_from_file_location("atlas_residual", _PATH)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene("default")
+
+
+def _points(ar, scene, word):
+    return next(P for name, P in ar.feature_points(scene).items() if word in name)
+
+
+def test_no_offset_no_error(ar, scene):
+    for P in ar.feature_points(scene).values():
+        e, dx, psi = ar.residual(scene, P, 0.0)
+        assert e < 1e-6 and abs(dx) < 1e-6 and abs(psi) < 1e-6
+
+
+def test_minimum_matches_a_dense_grid(ar, scene):
+    """Nelder-Mead's minimum against a brute-force grid over forward offset and heading."""
+    P = _points(ar, scene, "frame corners")
+    d = 0.010
+    e, dx, psi = ar.residual(scene, P, d)
+    gx, gy, gphi = scene.goal
+    ref = ar._pixels(scene, P, scene.goal)
+    best = np.inf
+    for fx in np.linspace(-0.004, 0.004, 81):
+        for h in np.radians(np.linspace(-1.5, 0.0, 151)):
+            q = (gx + fx * np.cos(gphi) - d * np.sin(gphi), gy + fx * np.sin(gphi) + d * np.cos(gphi), gphi + h)
+            best = min(best, float(np.sqrt(np.mean(np.sum((ar._pixels(scene, P, q) - ref) ** 2, axis=1)))))
+    # the grid's spacing (0.1 mm, 0.01 deg) bounds how far above the true minimum it can sit
+    assert e <= best + 1e-9
+    assert best - e < 0.01
+    # a sideways offset cannot be turned away: the minimum stays well above zero
+    assert e > 0.5
+
+
+def test_wide_frame_leaves_more_error_than_dots(ar, scene):
+    """The frame spans the image, the dots a sixth of it: at 10 mm the frame's corners keep > 5x the error."""
+    frame = ar.residual(scene, _points(ar, scene, "frame corners"), 0.010)[0]
+    dots = ar.residual(scene, _points(ar, scene, "(dots)"), 0.010)[0]
+    assert frame > 5 * dots
