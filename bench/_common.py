@@ -63,11 +63,16 @@ def report(
             "rows": rows,
             **(extra or {}),
         }
-        text = json.dumps(doc, indent=2)
-        if json_path == "-":
-            print(text)
-        else:
-            Path(json_path).write_text(text)
+        write_json(doc, json_path)
+
+
+def write_json(doc, json_path: str) -> None:
+    """Write ``doc`` as indented JSON to ``json_path`` (``"-"``: stdout)."""
+    text = json.dumps(doc, indent=2)
+    if json_path == "-":
+        print(text)
+    else:
+        Path(json_path).write_text(text + "\n")
 
 
 def _fmt(v) -> str:

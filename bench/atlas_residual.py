@@ -15,9 +15,9 @@ atlas rows stand still above their stop threshold at the offsets the approach le
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
+from _common import write_json
 from scipy.optimize import minimize
 
 from vservo.scenes import load_scene
@@ -81,12 +81,7 @@ def main(argv=None) -> int:
             rows.append({"scene": a.scene, "target": name, "lateral_mm": d, "rms_px": e, "forward_mm": 1000 * dx,
                          "heading_deg": float(np.degrees(psi))})  # fmt: skip
     if a.json:
-        text = json.dumps(rows, indent=1)
-        if a.json == "-":
-            print(text)
-        else:
-            with open(a.json, "w") as f:
-                f.write(text + "\n")
+        write_json(rows, a.json)
     return 0
 
 

@@ -7,6 +7,7 @@ optimiser is checked against an independent dense grid search and its geometry a
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,11 @@ def ar():
     spec = importlib.util.spec_from_file_location("atlas_residual", _PATH)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    sys.path.insert(0, str(_PATH.parent))  # as when run: its folder's _common on the path
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(_PATH.parent))
     return mod
 
 
