@@ -3,6 +3,7 @@
     .venv/bin/python bench/atlas.py --run camera [--workers 2]   # 5 x 10^4 ideal-feature runs
     .venv/bin/python bench/atlas.py --run teach                  # 12 rows x 500 rendered teach runs
     .venv/bin/python bench/atlas.py --publish                    # docs/atlas.md + docs/atlas/*.png
+    .venv/bin/python bench/atlas.py --restore                    # a fresh clone: runs/atlas from docs/atlas
 
 Each sweep goes to ``runs/atlas/<name>/`` and is resumable: run the same command again to go
 on where it stopped (``--deadline HH:MM`` stops a sweep with SIGTERM at that UTC time, and
@@ -10,12 +11,17 @@ on where it stopped (``--deadline HH:MM`` stops a sweep with SIGTERM at that UTC
 how many runs each holds). ``--publish`` reads each folder's
 ``summary.json`` and ``results.csv`` and writes the markdown tables (success rate and Wilson 95 %
 interval, failures, the region of >= 99 % convergence and what happens outside it, final errors
-of the converged runs) and copies the basin maps and histograms.
+of the converged runs) and copies the basin maps and histograms. It also keeps each rendered
+row's ``results.csv`` as ``docs/atlas/teach-<name>-results.csv.gz`` (gzip without a time stamp,
+so an unchanged row gives the same bytes): those rows took hours on two cores, and ``runs/`` is
+not in git. ``--restore`` puts them back in ``runs/atlas/`` (with the spec beside them) where a
+folder is missing, so that ``--run teach`` resumes them on another machine.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import gzip
 import json
 import math
 import os
@@ -104,6 +110,32 @@ def _region(s: dict, units: dict) -> tuple[str, str]:
     return f"{box} ({b['converged']}/{b['runs']}, lower bound {_pct(b['ci95_low'])} %)", outside
 
 
+def _archived(name: str) -> Path:
+    return DOCS / "atlas" / f"teach-{name}-results.csv.gz"
+
+
+def _archive(src: Path, dst: Path) -> None:
+    """``src`` gzipped into ``dst`` with mtime 0: the same rows give the same bytes."""
+    with open(src, "rb") as f, open(dst, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as gz:
+        shutil.copyfileobj(f, gz)
+
+
+def restore() -> None:
+    """Unpack each archived rendered row into ``runs/atlas/teach-<name>/`` where that folder is missing."""
+    for name in TEACH:
+        src, out = _archived(name), RUNS / f"teach-{name}"
+        if not src.exists():
+            continue
+        if out.exists():
+            print(f"restore: {out} exists, left as it is")
+            continue
+        out.mkdir(parents=True)
+        shutil.copy(SPECS / f"atlas-teach-{name}.toml", out / "spec.toml")
+        with gzip.open(src, "rb") as gz, open(out / "results.csv", "wb") as f:
+            shutil.copyfileobj(gz, f)
+        print(f"restore: {out} from {src}")
+
+
 def publish() -> None:
     from vservo.servo.app import read_results
 
@@ -148,6 +180,7 @@ def publish() -> None:
                     f"| {name} | {s['runs_done']} of {s['runs']} | {_ci(s)} | {_fails(s['failures'])} "
                     f"| {pm:.1f} / {p95:.1f} mm, {fm:.2f} / {f95:.2f} px | {wall / 60:.0f} min |"
                 )
+                _archive(folder / "results.csv", _archived(name))
             for plot in ("basin", "errors", "failures"):
                 src = folder / f"{plot}.png"
                 if src.exists():
@@ -178,11 +211,14 @@ def main() -> None:
     p.add_argument("--deadline", help="HH:MM UTC: stop (SIGTERM, resumable) at this time")
     p.add_argument("--budget-min", type=float, help="stop each sweep after this many minutes (resumable)")
     p.add_argument("--publish", action="store_true")
+    p.add_argument("--restore", action="store_true", help="runs/atlas/teach-* from docs/atlas where missing")
     args = p.parse_args()
     deadline = None
     if args.deadline:
         h, m = (int(x) for x in args.deadline.split(":"))
         deadline = _dt.datetime.now(_dt.UTC).replace(hour=h, minute=m, second=0, microsecond=0)
+    if args.restore:
+        restore()
     if args.run:
         kinds = ["camera", "teach"] if args.run == "all" else [args.run]
         for kind in kinds:
