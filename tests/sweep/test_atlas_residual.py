@@ -23,11 +23,13 @@ def ar():
     spec = importlib.util.spec_from_file_location("atlas_residual", _PATH)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
+    saved = list(sys.path)
     sys.path.insert(0, str(_PATH.parent))  # as when run: its folder's _common on the path
     try:
         spec.loader.exec_module(mod)
-    finally:
-        sys.path.remove(str(_PATH.parent))
+    finally:  # _common also puts the repo root first: the rest of the suite sees neither
+        sys.path[:] = saved
+        sys.modules.pop("_common", None)
     return mod
 
 
