@@ -31,20 +31,17 @@ def feature_points(scene) -> dict[str, np.ndarray]:
     """World points (N, 3) per point-feature target of the scene: dots, tag corners, frame corners."""
     out: dict[str, np.ndarray] = {}
     for t in scene.targets:
-        kind = type(t).__name__
-        if kind in ("Dots", "Tag"):
-            out[f"{t.name} ({kind.lower()})"] = np.array([p for _, p in t.points])
-        elif kind == "Frame":
+        if t.kind in ("dots", "tag"):
+            out[f"{t.name} ({t.kind})"] = np.array([p for _, p in t.points])
+        elif t.kind == "frame":
             ends = np.array([p for _, a, b, _ in t.lines for p in (a, b)])
             out[f"{t.name} (frame corners)"] = np.unique(np.round(ends, 9), axis=0)
     return out
 
 
 def _pixels(scene, P_w: np.ndarray, q) -> np.ndarray:
-    cTw = np.linalg.inv(scene.robot.camera_pose(np.asarray(q, float)))
-    P = P_w @ cTw[:3, :3].T + cTw[:3, 3]
-    cam = scene.camera
-    return np.column_stack([cam.fx * P[:, 0] / P[:, 2] + cam.cx, cam.fy * P[:, 1] / P[:, 2] + cam.cy])
+    """Pixels of ``P_w`` seen by the scene's camera with the robot at ``q = (x, y, phi)``."""
+    return scene.camera.project_world(scene.robot.camera_pose(np.asarray(q, float)), P_w)[0]
 
 
 def residual(scene, P_w: np.ndarray, lateral_m: float) -> tuple[float, float, float]:

@@ -60,9 +60,9 @@ def test_minimum_matches_a_dense_grid(ar, scene):
         for h in np.radians(np.linspace(-1.5, 0.0, 151)):
             q = (gx + fx * np.cos(gphi) - d * np.sin(gphi), gy + fx * np.sin(gphi) + d * np.cos(gphi), gphi + h)
             best = min(best, float(np.sqrt(np.mean(np.sum((ar._pixels(scene, P, q) - ref) ** 2, axis=1)))))
-    # the grid's spacing (0.1 mm, 0.01 deg) bounds how far above the true minimum it can sit
+    # the grid (0.1 mm, 0.01 deg) sits 3e-4 px above the minimum here (measured): 0.002 leaves ~7x
     assert e <= best + 1e-9
-    assert best - e < 0.01
+    assert best - e < 0.002
     # a sideways offset cannot be turned away: the minimum stays well above zero
     assert e > 0.5
 
