@@ -79,6 +79,10 @@ def _run(kind: str, name: str, workers: int, deadline: _dt.datetime | None, budg
                 print(f"{kind}-{name}: time budget used, stopped (resumable)", flush=True)
                 return
             time.sleep(2)
+    if p.returncode in (130, 143):  # stopped from outside (SIGINT / SIGTERM): not the cue for the next row
+        raise SystemExit(f"{kind}-{name} was interrupted (exit {p.returncode}): stopped here (resumable)")
+    if p.returncode != 0:
+        raise SystemExit(f"{kind}-{name}: vservo sweep exited {p.returncode}; see {RUNS / f'{kind}-{name}.log'}")
 
 
 def _pct(x) -> str:

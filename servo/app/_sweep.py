@@ -15,6 +15,7 @@ Every column of a row except ``wall_time_s`` depends only on the spec and the ru
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import logging
@@ -104,11 +105,43 @@ def _write_json(path: Path, obj) -> None:
     tmp.replace(path)
 
 
+#: the file a running sweep holds an exclusive ``flock`` on (with its pid inside, for the message)
+LOCK_NAME = ".sweep.lock"
+
+
+@contextlib.contextmanager
+def folder_lock(out: Path):
+    """Hold the sweep folder ``out`` for this process, or refuse with ``ValueError``.
+
+    Two sweeps appending to one ``results.csv`` would each run the same missing runs and write
+    them twice. The lock is ``flock`` on ``out/.sweep.lock``: the kernel drops it when its process
+    ends, however it ends, so a killed sweep leaves nothing to clean before a resume. Where
+    ``fcntl`` is missing (Windows) the folder is not locked.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on POSIX
+        yield
+        return
+    with open(out / LOCK_NAME, "a+") as f:  # closing the descriptor releases the lock
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "?"
+            raise ValueError(
+                f"--out: {out} is in use by another running sweep (pid {holder}); "
+                "wait for it to end (or stop it), then run again to resume, or use another folder"
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        yield
+
+
 def _prepare(spec: SweepSpec, out: Path) -> tuple[list[str], set[int]]:
     """Check that DIR is new or holds this spec's sweep; returns the columns and the runs done."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out: {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
     columns = results_columns(spec)
     spec_copy = out / "spec.toml"
     results = out / "results.csv"
@@ -195,17 +228,29 @@ def run_sweep(
     spec : SweepSpec
         From :func:`load_sweep_spec`.
     out : path
-        The sweep folder (created; a folder of another spec is refused with ``ValueError``).
+        The sweep folder (created; a folder of another spec, or one another sweep is running
+        in, is refused with ``ValueError``).
     workers : int, optional
         Worker processes of the local cluster (default: the number of cores).
     scheduler : str, optional
         Address of an existing dask scheduler (``tcp://host:port``); then ``workers`` is unused.
     """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out: {out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out):
+        return _run_sweep(spec, out, workers, scheduler, progress, report)
+
+
+def _run_sweep(
+    spec: SweepSpec, out: Path, workers: int | None, scheduler: str | None, progress: bool, report: bool
+) -> SweepResult:
+    """:func:`run_sweep` with the folder held."""
     from tqdm import tqdm
 
     from ._sweep_report import write_report
 
-    out = Path(out)
     t0 = time.perf_counter()
     columns, done = _prepare(spec, out)
     todo = [i for i in range(spec.runs) if i not in done]

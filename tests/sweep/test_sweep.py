@@ -258,6 +258,24 @@ def test_a_folder_of_another_spec_is_refused(tmp_path, capsys):
     assert (out / "results.csv").read_text() == "run,seed\n0,1\n"
 
 
+def test_a_folder_another_sweep_is_running_in_is_refused(tmp_path, capsys):
+    """Two sweeps into one folder would both run the missing runs and append them twice: the
+    second is refused (exit 2, naming the holder) and changes nothing; once the first ends, the
+    same command runs."""
+    from vservo.servo.app._sweep import folder_lock
+
+    spec, out = _spec(tmp_path, 3), tmp_path / "o"
+    out.mkdir()
+    with folder_lock(out):  # another sweep, as far as the lock can tell (its own open file)
+        code = main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--no-progress"])
+        err = capsys.readouterr().err
+        assert code == 2, err
+        assert "in use by another running sweep" in err and f"pid {os.getpid()}" in err and "Traceback" not in err
+        assert not (out / "results.csv").exists() and not (out / "spec.toml").exists()
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    assert sorted(int(r["run"]) for r in _rows(out)) == [0, 1, 2]
+
+
 @pytest.mark.render
 def test_teach_sweep_runs_rendered_teach_with_noise_and_focal_error(tmp_path):
     spec = tmp_path / "teach.toml"
