@@ -177,10 +177,17 @@ def _prepare(spec: SweepSpec, out: Path) -> tuple[list[str], set[int]]:
 #:   runs in one worker, those trees were the top allocations and the worker's resident memory
 #:   grew 5 kB a run (136 -> 161 MB over 5,000 runs per worker in the 10^4-run atlas). Workers of
 #:   an existing cluster (``--scheduler``) take their own config: start them with
-#:   ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` for the same effect.
+#:   ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` for the same effect;
+#: - glibc's own malloc tuning, not dask's ``MALLOC_TRIM_THRESHOLD_=65536``: setting any trim
+#:   threshold turns off glibc's sliding mmap threshold, so every frame-sized array (a 640x480
+#:   image is 0.9 MB) is a fresh mmap, zero-filled, and munmapped when freed. Measured with two
+#:   processes side by side on one poster teach run (120 steps, run 1 of the keypoints atlas
+#:   row): 19.0-19.4 s with that variable, 15.3-16.1 s without, the rows identical; the workers'
+#:   memory is watched in ``memory.csv`` as before. dask's one-thread BLAS settings are kept.
 SWEEP_WORKER_CONFIG = {
     "distributed.worker.multiprocessing-method": "spawn",
     "distributed.worker.profile.enabled": False,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
 }
 
 
