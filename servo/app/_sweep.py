@@ -180,10 +180,11 @@ def _prepare(spec: SweepSpec, out: Path) -> tuple[list[str], set[int]]:
 #:   ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` for the same effect;
 #: - glibc's own malloc tuning, not dask's ``MALLOC_TRIM_THRESHOLD_=65536``: setting any trim
 #:   threshold turns off glibc's sliding mmap threshold, so every frame-sized array (a 640x480
-#:   image is 0.9 MB) is a fresh mmap, zero-filled, and munmapped when freed. Measured with two
-#:   processes side by side on one poster teach run (120 steps, run 1 of the keypoints atlas
-#:   row): 19.0-19.4 s with that variable, 15.3-16.1 s without, the rows identical; the workers'
-#:   memory is watched in ``memory.csv`` as before. dask's one-thread BLAS settings are kept.
+#:   image is 0.9 MB) is a fresh mmap, zero-filled, and munmapped when freed. Measured in two
+#:   workers of this cluster side by side on one poster teach run (120 steps, run 1 of the
+#:   keypoints atlas row): 20.9-21.8 s with that variable, 16.2-16.3 s without, the rows
+#:   identical (docs/atlas.md); the workers' memory is watched in ``memory.csv`` as before.
+#:   dask's one-thread BLAS settings are kept.
 SWEEP_WORKER_CONFIG = {
     "distributed.worker.multiprocessing-method": "spawn",
     "distributed.worker.profile.enabled": False,
