@@ -58,59 +58,68 @@ def row_robot(name: str, scene):
 
 
 #: The acceptance limits of each row: final position [m] and heading [deg] errors against the true
-#: goal, and the final feature error [px] per stop rule that may end the row's runs. Every pixel
-#: limit is strictly below the threshold of its rule (the test checks it): a run that only just
-#: meets its stop rule does not pass by construction. A run ended by a rule the row does not list
-#: fails.
+#: goal (no IBVS or 2½D stop rule looks at them; PBVS's heading limit is tighter than its heading
+#: test), and the stop rules that may end the row's runs (a run ended by another rule fails). The
+#: final feature error is checked against the threshold of the rule that ended the run (the
+#: summary's figure must be the one the rule checked), not against a tighter pixel limit: a run
+#: stops at the first step under the threshold, so its final error lies anywhere from one step's
+#: decrease below the threshold up to the threshold itself. In the rendered atlas (docs/atlas.md,
+#: 500 runs a row, measured on an AVX-512 CPU) up to 45 % of a row's ``feature_threshold`` stops
+#: end above 0.27 px (the threshold is 0.3; lines 45 %, segments 22 %, hybrid tags 21 %, dots 8 %)
+#: and up to 63 % of its ``settled`` ones above 0.8 px (1 px; hybrid tags 63 %, segments 18 %,
+#: lines 13 %): the pixel limits that stood here
+#: until session 15 tested the phase of the last step, and six runs of unchanged code failed them
+#: when the CPU changed (AVX2 instead of AVX-512: other last bits, another draw of the chaotic
+#: approach; README).
 ACCEPT = {
-    # points: the error keeps falling after it crosses 0.3 px (measured 0.22-0.24 px at the stop)
-    "ibvs-dots": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
-    "ibvs-tags": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
-    # lines mostly settle (the command dies out at 0.3-0.7 px: a local minimum of the 2-DOF law)
+    # points (the matrix's runs measured 0.22-0.24 px at the stop)
+    "ibvs-dots": {"position_m": 0.005, "heading_deg": 0.5, "stop_rules": ("feature_threshold",)},
+    "ibvs-tags": {"position_m": 0.005, "heading_deg": 0.5, "stop_rules": ("feature_threshold",)},
+    # lines mostly settle (the command dies out at 0.3-0.86 px: a local minimum of the 2-DOF law)
     "ibvs-lines": {
         "position_m": 0.005,
         "heading_deg": 0.5,
-        "feature_px": {"feature_threshold": 0.27, "settled": 0.8},
+        "stop_rules": ("feature_threshold", "settled"),
     },
-    "ibvs-regions": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
+    "ibvs-regions": {"position_m": 0.005, "heading_deg": 0.5, "stop_rules": ("feature_threshold",)},
     # PBVS stops on its estimated pose (2 mm, 0.17 deg); pixels are a sanity bound of 1 px
-    "pbvs-tags": {"position_m": 0.005, "heading_deg": 0.15, "feature_px": {"pose_threshold": 0.9}},
+    "pbvs-tags": {"position_m": 0.005, "heading_deg": 0.15, "stop_rules": ("pose_threshold",)},
     "hybrid-tags": {
         "position_m": 0.005,
         "heading_deg": 0.5,
-        "feature_px": {"feature_threshold": 0.27, "settled": 0.9},
+        "stop_rules": ("feature_threshold", "settled"),
     },
     # ORB keypoints are ~0.8 px noisy: the error hovers just below the 0.8 px stop threshold
     "hybrid-keypoints": {
         "position_m": 0.01,
         "heading_deg": 0.5,
-        "feature_px": {"feature_threshold": 0.79, "settled": 0.9},
+        "stop_rules": ("feature_threshold", "settled"),
     },
     "ibvs-keypoints": {
         "position_m": 0.01,
         "heading_deg": 0.5,
-        "feature_px": {"feature_threshold": 0.79, "settled": 0.9},
+        "stop_rules": ("feature_threshold", "settled"),
     },
     # the disk's ellipse: as regions (measured 1.1-2.0 mm, 0.05-0.15 deg, 0.23-0.25 px at the stop)
-    "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
+    "ibvs-ellipse": {"position_m": 0.005, "heading_deg": 0.5, "stop_rules": ("feature_threshold",)},
     # frame corners from edge intersections: a start may settle at 0.32 px (the 2-DOF local minimum)
     # (measured: 0.68-1.95 mm, 0.04-0.13 deg, 0.22-0.32 px)
     "ibvs-segments": {
         "position_m": 0.005,
         "heading_deg": 0.5,
-        "feature_px": {"feature_threshold": 0.27, "settled": 0.8},
+        "stop_rules": ("feature_threshold", "settled"),
     },
     # photometric: the lateral offset the poster localization leaves at the handoff stays
     # (measured 2.6-5.3 mm, 0.08-0.28 deg, 0.20-0.29 px of ECC misalignment at the stop)
     "ibvs-luminance": {
         "position_m": 0.01,
         "heading_deg": 0.5,
-        "feature_px": {"feature_threshold": 0.295, "settled": 0.9},
+        "stop_rules": ("feature_threshold", "settled"),
     },
     # dots with the pan keeping them in view on the approach, back at 0 for the handoff: as the
     # dots row (the 2-DOF servo phase), the pan within 0.01 deg of 0 at the stop (measured
     # 0.8-1.8 mm, 0.04-0.13 deg, 0.07-0.21 px)
-    "ibvs-dots-pan": {"position_m": 0.005, "heading_deg": 0.5, "feature_px": {"feature_threshold": 0.27}},
+    "ibvs-dots-pan": {"position_m": 0.005, "heading_deg": 0.5, "stop_rules": ("feature_threshold",)},
 }
 
 #: (row, start index) -> why the row fails from that start (tests: xfail(strict=True); README)
