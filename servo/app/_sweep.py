@@ -15,6 +15,7 @@ Every column of a row except ``wall_time_s`` depends only on the spec and the ru
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import csv
 import json
@@ -29,7 +30,7 @@ from pathlib import Path
 
 from ._cliutil import to_jsonable
 from ._runfolder import _cell
-from ._sweep_spec import SweepSpec
+from ._sweep_spec import SweepSpec, draw_run
 from ._sweep_tasks import COLUMNS, run_batch
 
 __all__ = [
@@ -192,6 +193,73 @@ SWEEP_WORKER_CONFIG = {
 }
 
 
+#: how often a batch whose task the cluster lost (cancelled, a lost connection: not the batch's
+#: own doing) is submitted again before the sweep gives up; a SIGSTOP of the whole sweep for
+#: 26 min cancelled one task on resume ("already forgotten") and ended that sweep (session 15)
+MAX_RESUBMITS = 3
+
+
+def _batch_failed(exc: BaseException, batch: list[int], resubmits: int) -> tuple[list[list[int]], list[int]]:
+    """What to do when a batch's task raised instead of returning rows: ``(batches to submit
+    again, suspects)``; raises when the cluster keeps losing the batch.
+
+    - Its worker process died while it was on that worker, as often as the scheduler allows
+      (``KilledWorker``). A batch of several runs is split into single runs, so the one that
+      kills its worker is found whatever the batching. A single run is a suspect: the scheduler
+      blames every task queued on a dying worker, so a suspect is run again alone at the end
+      (:func:`_confirm`) before it is recorded as a run that kills its worker.
+    - Anything else (the task cancelled or lost with the cluster's state, a connection dropped):
+      the same batch again, up to :data:`MAX_RESUBMITS` times.
+    """
+    from distributed.client import FutureCancelledError
+    from distributed.scheduler import KilledWorker
+
+    msg = _describe(exc)
+    if isinstance(exc, KilledWorker):
+        return ([[i] for i in batch], []) if len(batch) > 1 else ([], list(batch))
+    if resubmits < MAX_RESUBMITS:
+        kind = "cancelled" if isinstance(exc, FutureCancelledError) else "failed"
+        log.warning("sweep: the task of runs %s %s (%s): submitted again", _span(batch), kind, msg)
+        return [batch], []
+    raise RuntimeError(f"the cluster lost the task of runs {_span(batch)} {resubmits + 1} times (last: {msg})")
+
+
+def _confirm(submit, run: int) -> dict:
+    """Run a suspect alone (nothing else in flight): its task's result, or, when it kills its
+    worker again, a result holding its row (``failure = exception``, the reason)."""
+    from distributed.scheduler import KilledWorker
+
+    fut = submit([run])
+    try:
+        return fut.result()
+    except KilledWorker as exc:
+        reason = f"its worker process died running it, alone, every time the scheduler retried it ({_describe(exc)})"
+        return {
+            "rows": [
+                {"run": run, "converged": False, "stop_rule": "exception", "failure": "exception", "reason": reason}
+            ]
+        }
+    finally:
+        fut.release()
+
+
+def _describe(exc: BaseException) -> str:
+    try:
+        return f"{type(exc).__name__}: {exc}".replace("\n", " ")
+    except Exception:  # an exception whose own message fails: its type is still worth saying
+        return type(exc).__name__
+
+
+def _lost_row(payload: dict, out: dict) -> dict:
+    """The row of a run whose task never returned: its drawn inputs and seed, as a worker writes them."""
+    seed, inputs = draw_run(payload["seed"], payload["vary"], out["run"])
+    return {"run": out["run"], "seed": seed, **inputs, **out, "wall_time_s": math.nan}
+
+
+def _span(batch: list[int]) -> str:
+    return str(batch[0]) if len(batch) == 1 else f"{batch[0]}-{batch[-1]}"
+
+
 def _client(workers: int | None, scheduler: str | None):
     """A dask client: to ``scheduler`` or to a new local cluster of ``workers`` spawned processes."""
     import dask
@@ -268,6 +336,7 @@ def _run_sweep(
     memory: dict[int, list[float]] = {}
     n_workers = 0
     interrupted: KeyboardInterrupt | None = None
+    failed: Exception | None = None
     if todo:
         client, cluster = _client(workers, scheduler)
         try:
@@ -281,7 +350,14 @@ def _run_sweep(
             batches = [todo[k : k + bs] for k in range(0, len(todo), bs)]
             from distributed import as_completed
 
-            futures = [client.submit(run_batch, payload_f, b, pure=False) for b in batches]
+            tasks: dict[str, tuple[list[int], int]] = {}  # future key -> (its runs, times resubmitted)
+
+            def submit(b: list[int], resubmits: int = 0):
+                fut = client.submit(run_batch, payload_f, b, pure=False)
+                tasks[fut.key] = (b, resubmits)
+                return fut
+
+            futures = [submit(b) for b in batches]
             bar = tqdm(
                 total=spec.runs,
                 initial=len(done),
@@ -298,27 +374,51 @@ def _run_sweep(
                     f.flush()
                 if fm.tell() == 0:
                     wm.writerow(["worker_pid", "batch", "runs", "rss_mb"])
-                try:
-                    for fut in as_completed(futures):
-                        res = fut.result()
-                        fut.release()
-                        w.writerows(_format(r, columns) for r in res["rows"])
-                        f.flush()
+
+                def record(res: dict) -> None:
+                    rows = [r if "seed" in r else _lost_row(payload, r) for r in res["rows"]]
+                    w.writerows(_format(r, columns) for r in rows)
+                    f.flush()
+                    if "pid" in res:
                         mem = memory.setdefault(res["pid"], [])
                         mem.append(res["rss_mb"])
-                        wm.writerow([res["pid"], len(mem), len(res["rows"]), _cell(res["rss_mb"])])
+                        wm.writerow([res["pid"], len(mem), len(rows), _cell(res["rss_mb"])])
                         fm.flush()
-                        bar.update(len(res["rows"]))
+                    bar.update(len(rows))
+
+                try:
+                    suspects: list[int] = []
+                    pending = as_completed(futures)
+                    for fut in pending:
+                        b, resubmits = tasks.pop(fut.key)
+                        try:
+                            res = fut.result()
+                        except (Exception, asyncio.CancelledError) as exc:  # the task, not a run in it
+                            fut.release()
+                            again, suspect = _batch_failed(exc, b, resubmits)
+                            if again:  # the cluster may have dropped the payload with the task
+                                [payload_f] = client.scatter([payload], broadcast=True)
+                            for nb in again:
+                                pending.add(submit(nb, resubmits + 1 if nb == b else 0))
+                            suspects += suspect
+                            continue
+                        fut.release()
+                        record(res)
+                    for i in sorted(suspects):  # one at a time: a death is then this run's
+                        [payload_f] = client.scatter([payload], broadcast=True)
+                        record(_confirm(submit, i))
                 except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM turned into one by the CLI
                     interrupted = exc
                 finally:
                     bar.close()
+        except Exception as exc:  # the rows so far are kept and the summary says why it ended
+            failed = exc
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
     header, rows = read_results(out / "results.csv")
-    if not interrupted and len({int(r["run"]) for r in rows}) >= spec.runs:
+    if not interrupted and not failed and len({int(r["run"]) for r in rows}) >= spec.runs:
         rows.sort(key=lambda r: int(r["run"]))
         tmp = out / "results.csv.tmp"
         with open(tmp, "w", newline="") as f:
@@ -329,7 +429,7 @@ def _run_sweep(
     wall = time.perf_counter() - t0
     summary = {
         **base,
-        "status": "interrupted" if interrupted else "done",
+        "status": "interrupted" if interrupted else ("failed" if failed else "done"),
         "runs_done": len(rows),
         "runs_this_call": len(rows) - len(done),
         "workers": n_workers,
@@ -340,6 +440,8 @@ def _run_sweep(
             str(pid): {"first": m[0], "last": m[-1], "max": max(m), "batches": len(m)} for pid, m in memory.items()
         },
     }
+    if failed is not None:
+        summary["error"] = f"{type(failed).__name__}: {failed}"
     outputs = {"results": str(out / "results.csv"), "spec": str(out / "spec.toml"), "summary": str(summary_path)}
     if (out / "memory.csv").exists():
         outputs["memory"] = str(out / "memory.csv")  # resident memory of each worker after each batch
@@ -351,4 +453,6 @@ def _run_sweep(
     _write_json(summary_path, summary)
     if interrupted is not None:
         raise interrupted
+    if failed is not None:
+        raise failed
     return SweepResult(summary)

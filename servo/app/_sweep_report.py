@@ -293,7 +293,8 @@ def _plots(spec: SweepSpec, cols: dict, out: Path) -> dict:
                 )
             ax.set_xlabel(f"log10 {k}")
             ax.set_ylabel("runs")
-        axes[0][0].legend(fontsize=7)
+        if axes[0][0].get_legend_handles_labels()[0]:  # no histogram there (no positive errors): no legend
+            axes[0][0].legend(fontsize=7)
         _save(plt, fig, out / "errors.png", res, "errors")
     # taxonomy
     fig, ax = plt.subplots(figsize=(7, 3.4))

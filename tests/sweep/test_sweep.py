@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -194,6 +195,118 @@ def test_a_run_that_raises_is_a_row_with_its_reason(tmp_path):
     s = json.loads(r.stdout)
     assert s["failures"]["exception"] == len(raised)
     assert s["converged"] == sum(float(x["x"]) < 0.5 for x in rows)
+
+
+def test_a_run_that_kills_its_worker_is_a_row(tmp_path):
+    """A run that ends its worker process (a driver's segfault, os._exit) is found in its batch of
+    four and recorded as a row with the reason; the other runs of the batch and the sweep go on."""
+    from vservo.servo.app._sweep_spec import draw_run
+
+    spec = tmp_path / "user.toml"
+    spec.write_text(
+        f'runs = 8\nseed = 3\ntask = "python"\nbatch_size = 4\nfunction = "{HERE / "user_task.py"}:exits_on_run_2"\n'
+        "[vary]\nx = [0.0, 1.0]\n"
+    )
+    from vservo.servo.app._sweep_spec import load_sweep_spec
+
+    sp = load_sweep_spec(spec)
+    x2 = draw_run(sp.seed, sp.payload()["vary"], 2)[1]["x"]
+    out = tmp_path / "sweep"
+    # the scheduler gives up on a task at the first worker death (default: after 3), to keep this short
+    env = {**ENV, "VSERVO_TEST_KILLER_X": repr(x2), "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}
+    r = subprocess.run(
+        [sys.executable, "-m", "vservo.servo.app.cli", "sweep", str(spec), "--out", str(out), "--workers", "1"]
+        + ["--no-progress", "--json"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    rows = {int(x["run"]): x for x in _rows(out)}
+    assert sorted(rows) == list(range(8))
+    dead = rows.pop(2)
+    assert dead["failure"] == "exception" and dead["stop_rule"] == "exception" and dead["converged"] == "0"
+    assert "worker process died running it, alone" in dead["reason"] and "KilledWorker" in dead["reason"]
+    assert float(dead["x"]) == x2 and dead["seed"] == str(draw_run(sp.seed, sp.payload()["vary"], 2)[0])
+    assert all(x["converged"] == "1" and x["reason"] == "ok" for x in rows.values())
+    assert json.loads(r.stdout)["failures"] == {"exception": 1}
+
+
+def test_a_sweep_stopped_and_resumed_with_sigstop_finishes_every_run_once(tmp_path):
+    """SIGSTOP of the whole sweep (scheduler, workers) for longer than the workers' time to live,
+    then SIGCONT: the scheduler drops the workers and the client gets some tasks back cancelled
+    ("already forgotten"). Those are submitted again and the sweep ends as usual (this ended a
+    26-minute-paused atlas row with an internal error before; worker-ttl is cut to 2 s here)."""
+    spec = tmp_path / "slow.toml"
+    spec.write_text(
+        f'runs = 40\nseed = 1\ntask = "python"\nbatch_size = 1\nfunction = "{HERE / "user_task.py"}:sleeps"\n'
+        "[vary]\nx = [0.0, 1.0]\n"
+    )
+    out = tmp_path / "o"
+    env = {**ENV, "DASK_DISTRIBUTED__SCHEDULER__WORKER_TTL": "2s"}
+    cmd = [sys.executable, "-m", "vservo.servo.app.cli", "sweep", str(spec), "--out", str(out), "--workers", "2"]
+    p = subprocess.Popen(
+        [*cmd, "--no-progress", "--json"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        _wait_for(lambda: len(_rows(out)) >= 4 if (out / "results.csv").exists() else False, 120, "first rows")
+        os.killpg(p.pid, signal.SIGSTOP)
+        time.sleep(10)
+        os.killpg(p.pid, signal.SIGCONT)
+        stdout, stderr = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 0, stderr
+    runs = [int(r["run"]) for r in _rows(out)]
+    assert sorted(runs) == list(range(40))  # each once
+    assert json.loads(stdout)["runs_done"] == 40
+    assert json.loads((out / "summary.json").read_text())["status"] == "done"
+
+
+def test_a_task_the_cluster_keeps_losing_ends_the_sweep_with_its_summary(tmp_path, monkeypatch):
+    """A batch whose task fails (not a run in it) is submitted again; after MAX_RESUBMITS more
+    failures the sweep ends: the rows so far kept, summary.json says "failed" and why."""
+    import cloudpickle
+    import user_task
+
+    from vservo.servo.app import _sweep
+
+    cloudpickle.register_pickle_by_value(user_task)  # the workers need not import tests/sweep
+    try:
+        monkeypatch.setattr(_sweep, "run_batch", user_task.lost_batch)
+        spec_path = _spec(tmp_path, 3, "batch_size = 3")
+        out = tmp_path / "o"
+        from vservo.servo.app._sweep_spec import load_sweep_spec
+
+        with pytest.raises(RuntimeError, match=r"lost the task of runs 0-2 4 times .*ConnectionResetError"):
+            _sweep.run_sweep(load_sweep_spec(spec_path), out, workers=1, progress=False)
+    finally:
+        cloudpickle.unregister_pickle_by_value(user_task)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "failed" and "lost the task of runs 0-2" in s["error"] and s["runs_done"] == 0
+    assert (out / "results.csv").read_text().splitlines()[0].startswith("run,seed")
+
+
+def test_batch_failures_split_record_or_resubmit():
+    from distributed.client import FutureCancelledError
+    from distributed.scheduler import KilledWorker
+
+    from vservo.servo.app._sweep import MAX_RESUBMITS, _batch_failed
+
+    killed = KilledWorker("run_batch-1", SimpleNamespace(address="tcp://127.0.0.1:1"), 3)
+    assert _batch_failed(killed, [4, 5, 6], 0) == ([[4], [5], [6]], [])
+    assert _batch_failed(killed, [5], 0) == ([], [5])  # a suspect: run again alone at the end
+    cancelled = FutureCancelledError("run_batch-1", "already forgotten")
+    assert _batch_failed(cancelled, [1, 2], MAX_RESUBMITS - 1) == ([[1, 2]], [])
+    with pytest.raises(RuntimeError, match="runs 1-2"):
+        _batch_failed(cancelled, [1, 2], MAX_RESUBMITS)
 
 
 def test_rows_do_not_depend_on_order_or_batches(tmp_path):
