@@ -1,8 +1,10 @@
 """``vservo sweep``: a Monte Carlo sweep on dask.distributed; ``DIR/results.csv`` one row per run.
 
 Exit codes: 0 the sweep ran (whatever the runs' outcomes: they are its result), 2 bad input (the
-spec, the folder, an unreachable scheduler), 130 / 143 interrupted by SIGINT / SIGTERM (the rows so far
-kept, the summary written; run the same command again to resume). With ``--json`` standard output is one JSON object with ``runs``,
+spec, the folder, one another sweep is running in, an unreachable scheduler), 3 the cluster kept
+losing a task (submitted 3 times more; the rows so far kept, ``summary.json`` at ``"failed"`` with
+the ``error``), 130 / 143 interrupted by SIGINT / SIGTERM (the rows so far kept, the summary
+written; run the same command again to resume). With ``--json`` standard output is one JSON object with ``runs``,
 ``runs_done``, ``converged``, ``success_rate``, ``success_rate_ci95``, ``failures``, ``workers``,
 ``wall_time_s``, ``runs_per_s``, ``outputs`` (CLI.md).
 """
