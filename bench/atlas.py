@@ -152,12 +152,23 @@ def publish() -> None:
     }
     lines = []
     cam_rows, teach_rows, notes = [], [], []
+    # a sweep with no folder here (a fresh clone: runs/ is not in git) keeps its published line
+    # and note, instead of becoming "not run"
+    kept, kept_notes = {}, {}
+    if (DOCS / "atlas" / "tables.md").exists():
+        for ln in (DOCS / "atlas" / "tables.md").read_text().splitlines():
+            if ln.startswith("| "):
+                kept.setdefault(ln.split("|")[1].strip(), ln)
+            elif ln.startswith("- ") and ":" in ln:
+                kept_notes[ln[2:].split(":")[0]] = ln
     for kind, names in (("camera", CAMERA), ("teach", TEACH)):
         for name in names:
             folder = RUNS / f"{kind}-{name}"
             sj = folder / "summary.json"
             if not sj.exists():
-                (cam_rows if kind == "camera" else teach_rows).append(f"| {name} | not run | | | | | |")
+                (cam_rows if kind == "camera" else teach_rows).append(kept.get(name, f"| {name} | not run | | | | | |"))
+                if f"{kind}-{name}" in kept_notes:
+                    notes.append(kept_notes[f"{kind}-{name}"])
                 continue
             s = json.loads(sj.read_text())
             if "success_rate" not in s:  # a sweep still running, or one that never got a row
