@@ -6,31 +6,16 @@ optimiser is checked against an independent dense grid search and its geometry a
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from _benchtools import load_bench
 
 from vservo.scenes import load_scene
-
-_PATH = Path(__file__).resolve().parents[2] / "bench" / "atlas_residual.py"
 
 
 @pytest.fixture(scope="module")
 def ar():
-    spec = importlib.util.spec_from_file_location("atlas_residual", _PATH)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    saved = list(sys.path)
-    sys.path.insert(0, str(_PATH.parent))  # as when run: its folder's _common on the path
-    try:
-        spec.loader.exec_module(mod)
-    finally:  # _common also puts the repo root first: the rest of the suite sees neither
-        sys.path[:] = saved
-        sys.modules.pop("_common", None)
-    return mod
+    return load_bench("atlas_residual")
 
 
 @pytest.fixture(scope="module")
