@@ -376,26 +376,27 @@ def run_replay(opt: ReplayOptions | None = None, **kw) -> ReplayResult:
 
     def record(fr: Frame, status: str, res: StepResult | None, detail: str) -> None:
         guard.check()  # a signal whose exception was lost (a destructor, a C callback) ends the replay here
-        if status == "stop" or (res is not None and res.status == "stop"):
-            counts["stopped"] += 1  # logged "lost" (the contract's statuses), counted apart
-        status = "lost" if status in ("lost", "stop") else status
-        logf.write(_row(fr, status, res, detail, K))
-        if bag is not None and fr.image is not None and res is not None:
-            bag.frame(fr.t, fr.image, "servo")
-            bag.command(fr.t, res.v, res.omega)
-            bag.state(fr.t, "servo", status)
-        if video is not None:
-            video.write(_annotated(fr, status, res, detail, reference, cfg, camera))
-        counts[status] += 1
-        if status == "unreadable" and len(first_unreadable) < 20:
-            first_unreadable.append({"frame": fr.index, "source": fr.source, "detail": detail})
-        if status == "lost" and len(first_lost) < 20:
-            first_lost.append(fr.index)
-        if res is not None:
-            state["last"] = res
-            if res.converged and state["converged_at"] is None:
-                state["converged_at"], state["rule"] = fr.index, res.stop_rule
-        bar.update(1)
+        with guard.deferred():  # the frame's row, counts and video frame: all of them or none
+            if status == "stop" or (res is not None and res.status == "stop"):
+                counts["stopped"] += 1  # logged "lost" (the contract's statuses), counted apart
+            status = "lost" if status in ("lost", "stop") else status
+            logf.write(_row(fr, status, res, detail, K))
+            if bag is not None and fr.image is not None and res is not None:
+                bag.frame(fr.t, fr.image, "servo")
+                bag.command(fr.t, res.v, res.omega)
+                bag.state(fr.t, "servo", status)
+            if video is not None:
+                video.write(_annotated(fr, status, res, detail, reference, cfg, camera))
+            counts[status] += 1
+            if status == "unreadable" and len(first_unreadable) < 20:
+                first_unreadable.append({"frame": fr.index, "source": fr.source, "detail": detail})
+            if status == "lost" and len(first_lost) < 20:
+                first_lost.append(fr.index)
+            if res is not None:
+                state["last"] = res
+                if res.converged and state["converged_at"] is None:
+                    state["converged_at"], state["rule"] = fr.index, res.stop_rule
+            bar.update(1)
 
     world = RecordedWorld(frames(), camera, cfg.dt)
     interrupted, error = False, None

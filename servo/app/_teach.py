@@ -572,15 +572,16 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
 
     def record_approach(frame, v, w, q_e, res, scale, ref_xy, localized, pan_rate=None):
         guard.check()  # a signal whose exception was lost (a destructor, a C callback) ends the run here
-        border.see()
-        _log_row(
-            outs.log, step_no[0], frame.t, "approach", world.q, q_e, v, w, res, scale, *ref_xy, localized,
-            _pan_cols(world, pan_rate),
-        )  # fmt: skip
-        outs.to_bag(frame, "approach", res.status if res is not None else "", v, w, world.q)
-        if outs.video is not None:
-            bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
-            outs.video.write(annotate(bgr, lines=[f"approach  step {step_no[0]}", fmt_cmd(v, w)]))
+        with guard.deferred():  # the step's row, frames and video frame: all of them or none
+            border.see()
+            _log_row(
+                outs.log, step_no[0], frame.t, "approach", world.q, q_e, v, w, res, scale, *ref_xy, localized,
+                _pan_cols(world, pan_rate),
+            )  # fmt: skip
+            outs.to_bag(frame, "approach", res.status if res is not None else "", v, w, world.q)
+            if outs.video is not None:
+                bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
+                outs.video.write(annotate(bgr, lines=[f"approach  step {step_no[0]}", fmt_cmd(v, w)]))
         step_no[0] += 1
         bar.set_description("approach")
         bar.update(1)
@@ -589,47 +590,48 @@ def run_teach(opt: TeachOptions | None = None, **kw) -> TeachResult:
 
     def record_servo(frame, status, res, detail):
         guard.check()
-        j = step_no[0] - servo_start[0]
-        bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
-        if outs.frames_dir is not None:
-            cv2.imwrite(str(outs.frames_dir / f"frame_{j:06d}.png"), bgr)
-        rm, m = reference.measurement, res.measurement
-        outs.flog.write_many(
-            [
-                {
-                    "step": step_no[0],
-                    "t": frame.t,
-                    "id": fid,
-                    "u": m.uv_px[i, 0],
-                    "v": m.uv_px[i, 1],
-                    "valid": bool(m.valid[i]),
-                    "u_ref": rm.uv_px[i, 0],
-                    "v_ref": rm.uv_px[i, 1],
-                }
-                for i, fid in enumerate(m.ids[:200])
-            ]
-        )
-        border.see()
-        _log_row(
-            outs.log, step_no[0], frame.t, "servo", world.q, servo_q_est, res.v, res.omega, res, res.saturation,
-            math.nan, math.nan, False, _pan_cols(world, res.pan_rate if res is not None else 0.0),
-        )  # fmt: skip
-        outs.to_bag(frame, "servo", res.status, res.v, res.omega, world.q)
-        if outs.video is not None:
-            outs.video.write(
-                annotate(
-                    bgr,
-                    measurement=res.measurement,
-                    reference=reference.measurement,
-                    predicted_uv_px=res.predicted_uv_px,
-                    status=res.status,
-                    lines=[
-                        f"servo {opt.scheme}/{features}  step {j}",
-                        f"error {res.feature_error_px:.2f} px  margin {res.margin:.2f}",
-                        fmt_cmd(res.v, res.omega),
-                    ],
-                )
+        with guard.deferred():  # the step's row, frames and video frame: all of them or none
+            j = step_no[0] - servo_start[0]
+            bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
+            if outs.frames_dir is not None:
+                cv2.imwrite(str(outs.frames_dir / f"frame_{j:06d}.png"), bgr)
+            rm, m = reference.measurement, res.measurement
+            outs.flog.write_many(
+                [
+                    {
+                        "step": step_no[0],
+                        "t": frame.t,
+                        "id": fid,
+                        "u": m.uv_px[i, 0],
+                        "v": m.uv_px[i, 1],
+                        "valid": bool(m.valid[i]),
+                        "u_ref": rm.uv_px[i, 0],
+                        "v_ref": rm.uv_px[i, 1],
+                    }
+                    for i, fid in enumerate(m.ids[:200])
+                ]
             )
+            border.see()
+            _log_row(
+                outs.log, step_no[0], frame.t, "servo", world.q, servo_q_est, res.v, res.omega, res, res.saturation,
+                math.nan, math.nan, False, _pan_cols(world, res.pan_rate if res is not None else 0.0),
+            )  # fmt: skip
+            outs.to_bag(frame, "servo", res.status, res.v, res.omega, world.q)
+            if outs.video is not None:
+                outs.video.write(
+                    annotate(
+                        bgr,
+                        measurement=res.measurement,
+                        reference=reference.measurement,
+                        predicted_uv_px=res.predicted_uv_px,
+                        status=res.status,
+                        lines=[
+                            f"servo {opt.scheme}/{features}  step {j}",
+                            f"error {res.feature_error_px:.2f} px  margin {res.margin:.2f}",
+                            fmt_cmd(res.v, res.omega),
+                        ],
+                    )
+                )
         step_no[0] += 1
         bar.set_description(f"servo err {res.feature_error_px:.2f}px")
         bar.update(1)

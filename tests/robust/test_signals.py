@@ -291,3 +291,33 @@ def test_sigterm_in_a_separate_process_is_143_with_a_playable_video(tmp_path):
     assert json.loads(doc)["stop_rule"] == "interrupted"
     found = _check_folder(out, signal.SIGTERM, "teach")
     assert found["during_run"] and found["video_frames"] == found["rows"] - 1  # every step but the stop row
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_a_step_is_recorded_keeps_its_video_frame(tmp_path, monkeypatch, sig):
+    """A signal between a step's log row and its video frame (seen in CI: 41 rows, 40 frames).
+
+    The signal is sent from inside the video writer, before the frame is written: the step's
+    recording is deferred, so its frame is written and the run ends at the next step's check.
+    """
+    from vservo.servo.app import _runfolder
+
+    write = _runfolder.VideoOut.write
+    calls = [0]
+
+    def write_then_signalled(self, bgr):
+        calls[0] += 1
+        if calls[0] == 8:
+            os.kill(os.getpid(), sig)  # the handler runs here, in the main thread, before the write
+        write(self, bgr)
+
+    monkeypatch.setattr(_runfolder.VideoOut, "write", write_then_signalled)
+    out = tmp_path / "mid"
+    with _Late() as late:
+        rc, doc, err = vservo(*TEACH, "--out", out)
+        time.sleep(0.01)
+    assert late.count == 0 and rc == 128 + sig, err
+    assert json.loads(doc)["stop_rule"] == "interrupted"
+    found = _check_folder(out, sig, "teach")
+    assert found["during_run"] and found["rows"] == 9  # the 8 steps recorded and the stop row
+    assert found["video_frames"] == found["rows"] - 1
